@@ -223,6 +223,10 @@ _LAZY: dict[str, tuple[str, str]] = {
     "optimise_run": ("gingercal.doe.scene_task", "optimise_run"),
     # End sizes (QA): thick-end max and thin-end min radial size of a body-frame mesh (docs/fill.md).
     "end_sizes": ("gingercal.shape.end_sizes", "end_sizes"),
+    # --- the generic scene file (issue 5, H4): run_scene("custom", pieces, mats, CustomOptions(walls=..., insert=...,
+    # stop=..., output=...)) or simulate("custom", ..., scene_file=...); docs/scene-file.md.
+    "CustomOptions": ("gingercal.scenes.custom", "CustomOptions"),
+    "draw_profile_overlay": ("gingercal.scenes.render", "draw_profile_overlay"),
 }
 
 

@@ -18,16 +18,18 @@ STEEL = SolidSpec("steel", 7850.0, 2.06e11, 0.30, 7.9e10)
 R = 0.005
 
 
-def run(mu, mu_r, **kw):
+def run(mu, mu_r, out_dir=None, **kw):
     table = MaterialTable((GINGER, STEEL), {(0, 0): PairSpec(0.416, mu, mu_r), (0, 1): PairSpec(0.439, mu, mu_r)})
     opts = repose.ReposeOptions(cylinder_diameter=0.08, cylinder_height=0.16, count=150, image_width=800,
                                 image_height=600, fill_time_max=1.5, **kw)
     return repose.run_repeat(pieces_from(ClumpTemplate.sphere(R, GINGER.density)), scene_materials(table), opts,
-                             EngineSettings(), repeat_rng(1, 0))
+                             EngineSettings(), repeat_rng(1, 0), out_dir=out_dir)
 
 
-def test_frictional_pile_stands_and_both_measures_agree():
-    res = run(0.5, 0.3, pile_time_max=2.0)
+def test_frictional_pile_stands_and_both_measures_agree(tmp_path):
+    from PIL import Image
+
+    res = run(0.5, 0.3, out_dir=tmp_path, pile_time_max=2.0)
     o = res.observables
     assert 20.0 < o["angle_positions_deg"] < 45.0
     assert o["angle_image_deg"] == pytest.approx(o["angle_positions_deg"], abs=2.0)
@@ -36,6 +38,13 @@ def test_frictional_pile_stands_and_both_measures_agree():
     # 150 spheres in a cylinder of 80 mm: the settled solid fraction is a loose random packing
     assert 0.25 < o["packing_fraction_before_lift"] < 0.62
     assert o["count"] == 150 and res.info["n_spheres"] == 150
+    # the rendered pile, the repose-image overlay of (b) and the profile overlay of (a), per repeat
+    for name in ("pile_0000.png", "overlay_0000.png", "profile_0000.png"):
+        with Image.open(tmp_path / "images" / name) as im:
+            assert im.size == (800, 600), name
+            if name != "pile_0000.png":  # drawn in colour on the greyscale render
+                rgb = np.asarray(im.convert("RGB")).astype(int)
+                assert np.count_nonzero(np.ptp(rgb, axis=2) > 60) > 500, name
 
 
 def test_a_pile_of_spheres_at_zero_friction_spreads_flat():

@@ -50,6 +50,8 @@ def render_run(run: Any) -> None:
     """The summary table of a scene run and its flags."""
     rows = []
     for name, s in run.summary.items():
+        if not any(name in r.observables for r in run.repeats):
+            continue  # not asked for (a custom scene reports the groups its [output] names)
         rows.append([name + (" *" if name == run.primary else ""), s.unit, s.mean, s.sd, list(s.ci95) if s.n > 1 else None,
                      s.n])
     console.print(table(f"{run.title}: {len(run.repeats)} repeats, seed {run.seed}",
@@ -62,7 +64,7 @@ def render_run(run: Any) -> None:
 
 
 def simulate_cmd(
-    scene: Optional[str] = typer.Argument(None, help="drop, tilt, roll or repose (or take it from --scene-file)."),
+    scene: Optional[str] = typer.Argument(None, help="drop, tilt, roll, repose or custom (or take it from --scene-file)."),
     clump: Optional[Path] = typer.Option(None, "--clump", help="A *.clump.json (every repeat uses it)."),
     population: Optional[Path] = typer.Option(None, "--population", help="A population file (repeat i uses clump "
                                                                           "i mod n)."),

@@ -411,3 +411,78 @@ def read_render_metadata(path: str | os.PathLike) -> dict[str, Any]:
         return json.loads(text["gingercal"])
     except (KeyError, json.JSONDecodeError) as exc:
         raise FileFormatError(f"{path}: PNG text 'gingercal' is missing or not JSON") from exc
+
+
+def draw_profile_overlay(rendered: RenderedImage, x: Any, h: Any, fits: Any, band: tuple[float, float],
+                         height: float, title: str = "", lines: Any = ()) -> np.ndarray:
+    """(H', W', 3) uint8 BGR picture of observable (a) drawn on a rendered view, at most 1600 px wide.
+
+    Draws the outline of the settled sphere positions ``h(x)`` seen from the view's azimuth (cyan),
+    its columns inside the fitted band on each flank (green left, orange right), the floor (yellow),
+    the band's limits (dashed magenta) and the fitted flank lines (red), with their angles.
+
+    Parameters
+    ----------
+    rendered : RenderedImage
+        The view the profile was taken from (same azimuth and centre).
+    x, h : (k,) float64, m
+        Profile columns across the view (from the vertical through ``rendered.centre_xy``) and outline
+        heights above the floor (:class:`gingercal.scenes.profile.PileProfile`).
+    fits : sequence of ProfileFlankFit
+        The left and right fits of this profile (``slope``, ``intercept`` in m, ``x_range`` m, ``angle_deg``).
+    band : (low, high)
+        Fitted band, fractions of ``height``.
+    height : float, m
+        Pile height the band refers to.
+    lines : sequence of str
+        Extra text lines under the title.
+    """
+    import cv2
+
+    from gingercal.imaging.overlay import OVERLAY_MAX_WIDTH
+    from gingercal.imaging.overlay import _label as _text  # the photo overlays' look: text on a darkened box
+
+    img = rendered.image
+    H, W = img.shape[:2]
+    s = min(1.0, OVERLAY_MAX_WIDTH / W)
+    base = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    out = cv2.resize(base, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA) if s < 1 else base
+    k = rendered.px_per_mm * 1000.0 * s  # overlay px per m
+    col0, row0 = rendered.centre_col * s, rendered.floor_row * s
+    thick = max(1, int(round(out.shape[1] / 800)))
+
+    def px(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.rint(np.column_stack([col0 + u * k, row0 - v * k]) * 16.0).astype(np.int32).reshape(-1, 1, 2)
+
+    x = np.asarray(x, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    cv2.line(out, (0, int(round(row0))), (out.shape[1] - 1, int(round(row0))), (0, 230, 255), thick, cv2.LINE_AA)
+    cv2.polylines(out, [px(x, h)], False, (255, 255, 0), thick, cv2.LINE_AA, shift=4)
+    colours = {"left": (80, 220, 60), "right": (0, 150, 255)}
+    for f in fits:
+        sel = (x >= f.x_range[0]) & (x <= f.x_range[1])
+        if sel.any():
+            cv2.polylines(out, [px(x[sel], h[sel])], False, colours.get(f.side, (255, 255, 255)), thick + 1,
+                          cv2.LINE_AA, shift=4)
+    span = x[h > 0] if np.any(h > 0) else x
+    for frac in band:
+        u = np.linspace(float(span.min()), float(span.max()), 41)
+        for i in range(0, 40, 2):
+            cv2.polylines(out, [px(u[i:i + 2], np.full(2, frac * height))], False, (255, 0, 255), thick,
+                          cv2.LINE_AA, shift=4)
+    for f in fits:
+        vv = np.array([(band[0] - 0.08) * height, (band[1] + 0.08) * height])
+        uu = (vv - f.intercept) / f.slope if f.slope != 0 else np.array(f.x_range, dtype=float)
+        cv2.polylines(out, [px(uu, vv)], False, (40, 40, 255), thick + 1, cv2.LINE_AA, shift=4)
+        u_lab = f.x_range[0] if f.side == "left" else f.x_range[1]
+        org = px(np.array([u_lab]), np.array([0.55 * height]))[0, 0] / 16.0
+        dx = -int(260 * out.shape[1] / 1600) if f.side == "left" else int(20 * out.shape[1] / 1600)
+        _text(out, f"{f.side[0].upper()} {f.angle_deg:.2f} deg", (int(org[0]) + dx, int(org[1])),
+              0.9 * out.shape[1] / 1600, colours.get(f.side, (255, 255, 255)))
+    y = int(40 * out.shape[1] / 1600)
+    for line in [title, *lines]:
+        if line:
+            _text(out, line, (int(16 * out.shape[1] / 1600), y), 0.8 * out.shape[1] / 1600, (255, 255, 255))
+            y += int(36 * out.shape[1] / 1600)
+    return out
+

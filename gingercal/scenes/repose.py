@@ -288,6 +288,7 @@ def run_repeat(pieces: list[Piece], mats: SceneMaterials, options: ReposeOptions
     obs.update({"pile_height": float(np.max(x[:, 2] + r)), "packing_fraction_before_lift": packing,
                 "time_to_rest": t_rest, "count": float(kept_t.size)})
     fit_a: dict = {}
+    a = None
     try:
         a = repose_from_positions(x, r, 0.0,
                                   azimuths_deg=tuple(180.0 * k / options.azimuths for k in range(options.azimuths)),
@@ -300,9 +301,11 @@ def run_repeat(pieces: list[Piece], mats: SceneMaterials, options: ReposeOptions
         # a pile spread (nearly) flat has no flank to fit: an angle near zero, not a failure of the run
         flags.append(f"positions: no flank to fit ({exc})")
     view = render_spheres(x, r, 0.0, RenderOptions(width=options.image_width, height=options.image_height))
+    m = None
     try:
         m = measure_pile(view.image, MeasureOptions(band=(options.band_low, options.band_high),
-                                                    px_per_mm=view.px_per_mm), name=f"repeat {repeat} render")
+                                                    px_per_mm=view.px_per_mm), name=f"repeat {repeat} render",
+                         keep_outline=out_dir is not None)
         obs.update({"angle_image_deg": m.mean_deg, "angle_image_left_deg": m.left.angle_deg,
                     "angle_image_right_deg": m.right.angle_deg,
                     "angle_difference_deg": m.mean_deg - obs["angle_positions_deg"]})
@@ -310,8 +313,29 @@ def run_repeat(pieces: list[Piece], mats: SceneMaterials, options: ReposeOptions
         flags.append(f"rendered view not measurable: {exc}")
     if out_dir is not None:
         write_render_png(Path(out_dir) / "images" / f"pile_{repeat:04d}.png", view)
+        _write_overlays(Path(out_dir) / "images", repeat, view, m, a if fit_a else None, (options.band_low,
+                                                                                           options.band_high))
     info = run_info(sim, drv) | {"fill_time": fill_time, "poured": count, "time_step": sim.dt, "rayleigh_time_step": sim.rayleigh_dt,
                                  "insertion": ins_summary, "px_per_mm": view.px_per_mm,
                                  "n_spheres": int(r.shape[0]), "positions_fit": fit_a}
     name = pieces[0].name if len(pieces) == 1 else f"population of {len(pieces)}"
     return RepeatResult(repeat, name, obs, tuple(flags), (), info)
+
+
+def _write_overlays(folder: Path, repeat: int, view: Any, m: Any, a: Any, band: tuple[float, float]) -> None:
+    """``overlay_NNNN.png``: (b), the repose-image overlay of the render's measurement; ``profile_NNNN.png``:
+    (a), the settled-position outline of the render's azimuth (0) and its flank fits drawn on the render."""
+    from gingercal.imaging.overlay import draw_overlay, write_overlay
+    from gingercal.scenes.render import draw_profile_overlay
+
+    if m is not None:
+        write_overlay(folder / f"overlay_{repeat:04d}.png",
+                      draw_overlay(view.image, m, title=f"repeat {repeat}: (b) the rendered pile measured like a photo"))
+    if a is not None:
+        p = a.profiles[0]  # azimuth 0, the rendered view; its centre is the render's (both the r^3-weighted mean)
+        fits = [f for f in a.flanks if f.azimuth_deg == p.azimuth_deg]
+        write_overlay(folder / f"profile_{repeat:04d}.png", draw_profile_overlay(
+            view, p.x, p.h, fits, band, a.height,
+            title=f"repeat {repeat}: (a) outline of the settled sphere positions, azimuth {p.azimuth_deg:g} deg",
+            lines=[f"all {len(a.azimuths_deg)} views: mean {a.mean_deg:.2f} deg (left {a.left_mean_deg:.2f}, right "
+                   f"{a.right_mean_deg:.2f}); band {band[0]:.2f}-{band[1]:.2f} of height {a.height * 1e3:.1f} mm"]))

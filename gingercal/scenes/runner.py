@@ -24,7 +24,8 @@ from gingercal.io.clump import read_clump, read_population
 from gingercal.io.materials import read_materials
 from gingercal.io.provenance import provenance
 from gingercal.io.toml_file import read_toml
-from gingercal.scenes import drop, repose, roll, tilt
+from gingercal.scenes import custom, drop, repose, roll, tilt
+from gingercal.scenes.custom_schema import TABLES as CUSTOM_TABLES, tables_from_file
 from gingercal.scenes.base import (
     ROLLING_CONVENTIONS, Piece, Progress, RepeatResult, SceneMaterials, options_from_mapping, pieces_from,
     repeat_rng, scene_materials,
@@ -43,6 +44,7 @@ SCENES: dict[str, tuple[ModuleType, type]] = {
     "tilt": (tilt, tilt.TiltOptions),
     "roll": (roll, roll.RollOptions),
     "repose": (repose, repose.ReposeOptions),
+    "custom": (custom, custom.CustomOptions),
 }
 
 
@@ -172,6 +174,9 @@ class SceneRun:
 def read_scene_file(path: str | os.PathLike) -> tuple[str, dict, EngineSettings]:
     """Read a scene file (TOML): ``format``, ``format_version``, ``scene``, optional ``[options]`` and ``[engine]``.
 
+    With ``scene = "custom"`` the file also carries ``[[walls]]``, ``[[insert]]``, ``[stop]`` and
+    ``[output]`` (docs/scene-file.md): they are checked here and returned among the options.
+
     Returns
     -------
     (scene name, options mapping, engine settings)
@@ -187,17 +192,22 @@ def read_scene_file(path: str | os.PathLike) -> tuple[str, dict, EngineSettings]
         raise FileFormatError(f"{path}: field 'format' is {doc.get('format')!r}, expected {SCENE_FILE_FORMAT!r}")
     if doc.get("format_version") != 1:
         raise FileFormatError(f"{path}: field 'format_version' is {doc.get('format_version')!r}, expected 1")
-    extra = set(doc) - {"format", "format_version", "scene", "options", "engine"}
+    custom_file = doc.get("scene") == "custom"
+    allowed = ["format", "format_version", "scene", "options", "engine"] + (list(CUSTOM_TABLES) if custom_file else [])
+    extra = set(doc) - set(allowed)
     if extra:
-        raise FileFormatError(f"{path}: unknown key(s) {', '.join(sorted(extra))}; allowed: format, format_version, "
-                              "scene, options, engine")
+        hint = " (walls, insert, stop and output only with scene = \"custom\")" if extra & set(CUSTOM_TABLES) else ""
+        raise FileFormatError(f"{path}: unknown key(s) {', '.join(sorted(extra))}; allowed: {', '.join(allowed)}{hint}")
     if not isinstance(doc.get("scene"), str):
         raise FileFormatError(f"{path}: field 'scene' must name a scene ({', '.join(SCENES)})")
     for k in ("options", "engine"):
         if k in doc and not isinstance(doc[k], dict):
             raise FileFormatError(f"{path}: field '{k}' must be a table")
     engine = settings_from_mapping(doc.get("engine", {}), path)
-    return doc["scene"], dict(doc.get("options", {})), engine
+    options = dict(doc.get("options", {}))
+    if custom_file:  # the generic scene's tables (docs/scene-file.md), checked here so errors name the file
+        options.update(tables_from_file(doc, path))
+    return doc["scene"], options, engine
 
 
 def _run_key(scene: str, options: Any, engine: EngineSettings, mats: SceneMaterials, pieces: Sequence[Piece],
