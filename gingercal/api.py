@@ -223,6 +223,8 @@ _LAZY: dict[str, tuple[str, str]] = {
     "optimise_run": ("gingercal.doe.scene_task", "optimise_run"),
     # End sizes (QA): thick-end max and thin-end min radial size of a body-frame mesh (docs/fill.md).
     "end_sizes": ("gingercal.shape.end_sizes", "end_sizes"),
+    # Engine extensions (H1): SphereSet(centres, radii, material, motion): a wall body of fixed spheres (a bed of pieces).
+    "SphereSet": ("gingercal.dem.walls", "SphereSet"),
     # --- the generic scene file (issue 5, H4): run_scene("custom", pieces, mats, CustomOptions(walls=..., insert=...,
     # stop=..., output=...)) or simulate("custom", ..., scene_file=...); docs/scene-file.md.
     "CustomOptions": ("gingercal.scenes.custom", "CustomOptions"),

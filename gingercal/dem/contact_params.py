@@ -28,11 +28,23 @@ class SolidSpec:
 
 @dataclass(frozen=True)
 class PairSpec:
-    """Contact parameters of a material pair."""
+    """Contact parameters of a material pair.
+
+    Attributes
+    ----------
+    restitution : float
+        Coefficient of restitution e, (0, 1].
+    sliding_friction, rolling_friction : float
+        Coefficients μ_s, μ_r, >= 0.
+    cohesion : float
+        Linear cohesion energy density k_c, Pa (= J/m³), >= 0: while two bodies overlap, an
+        attraction k_c π R* δ (docs/contact-law.md). 0: none.
+    """
 
     restitution: float
     sliding_friction: float
     rolling_friction: float
+    cohesion: float = 0.0
 
 
 def beta_of(e: float) -> float:
@@ -72,6 +84,9 @@ class MaterialTable:
                 raise InputError(f"pair {key}: restitution must be in (0, 1], found {p.restitution}")
             if p.sliding_friction < 0 or p.rolling_friction < 0:
                 raise InputError(f"pair {key}: friction coefficients must be >= 0")
+            if isinstance(p.cohesion, bool) or not isinstance(p.cohesion, (int, float)) or \
+                    not (math.isfinite(p.cohesion) and p.cohesion >= 0):
+                raise InputError(f"pair {key}: cohesion must be a finite number >= 0 (Pa), found {p.cohesion!r}")
             norm[key] = p
         object.__setattr__(self, "pairs", norm)
 
@@ -94,19 +109,23 @@ class MaterialTable:
         pairs = {}
         for pair, c in m.contacts.items():
             a, b = pair.split("-")
+            coh = getattr(c, "cohesion", None)
             pairs[(keys.index(a), keys.index(b))] = PairSpec(
-                c.restitution.value, c.sliding_friction.value, c.rolling_friction.value)
+                c.restitution.value, c.sliding_friction.value, c.rolling_friction.value,
+                0.0 if coh is None else float(coh.value))
         return cls(tuple(solids), pairs)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Dense (nmat, nmat) float64 tables for the kernels.
 
-        Keys: ``E_star`` (Pa), ``G_star`` (Pa), ``beta`` (1), ``mu_s``, ``mu_r``, ``defined``
-        (1.0 where the pair has parameters; a contact of an undefined pair is an error at set-up).
+        Keys: ``E_star`` (Pa), ``G_star`` (Pa), ``beta`` (1), ``mu_s``, ``mu_r``, ``cohesion`` (Pa),
+        ``restitution`` (1), ``defined`` (1.0 where the pair has parameters; a contact of an
+        undefined pair is an error at set-up).
         Formulas of docs/contact-law.md: 1/E* = Σ(1-ν²)/E, 1/G* = Σ(2-ν)/G.
         """
         n = len(self.solids)
-        out = {k: np.zeros((n, n)) for k in ("E_star", "G_star", "beta", "mu_s", "mu_r", "defined")}
+        out = {k: np.zeros((n, n)) for k in ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution",
+                                             "defined")}
         for a in range(n):
             for b in range(n):
                 sa, sb = self.solids[a], self.solids[b]
@@ -118,6 +137,8 @@ class MaterialTable:
                     out["beta"][a, b] = beta_of(p.restitution)
                     out["mu_s"][a, b] = p.sliding_friction
                     out["mu_r"][a, b] = p.rolling_friction
+                    out["cohesion"][a, b] = p.cohesion
+                    out["restitution"][a, b] = p.restitution
                     out["defined"][a, b] = 1.0
         return out
 

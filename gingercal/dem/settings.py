@@ -28,6 +28,11 @@ PARALLEL_MIN_SPHERES = 4000
 MIN_STEPS_PER_CONTACT = 20
 
 
+#: Options added after format version 1 was fixed, with the values that reproduce the plain law.
+EXTENSION_DEFAULTS = {"restitution_speed_exponent": 0.0, "restitution_reference_speed": 1.0,
+                      "friction_anisotropy": 1.0}
+
+
 @dataclass(frozen=True)
 class EngineSettings:
     """Every option of the engine (SI units).
@@ -64,6 +69,15 @@ class EngineSettings:
     parallel : bool or None
         Run the parallel kernels (True), the serial ones (False), or choose by size (None: parallel
         from 4000 spheres up, when Numba has more than one thread). Both give identical results.
+    restitution_speed_exponent : float
+        α >= 0. With α > 0 every contact uses, for its whole duration, the restitution
+        e_eff = clip(e (max(v0, 1e-3 m/s)/v_ref)^{-α}, 0.01, 0.99), v0 its normal approach speed at
+        its first step of overlap. 0 (default): the constant e.
+    restitution_reference_speed : float
+        v_ref > 0, m/s: the impact speed at which e_eff = e (default 1).
+    friction_anisotropy : float
+        κ = μ_across / μ_along > 0 about each clump's long (body x) axis, with the geometric mean
+        kept at μ (docs/contact-law.md). 1 (default): isotropic.
     """
 
     rolling_model: str = "cdt"
@@ -77,6 +91,9 @@ class EngineSettings:
     max_speed: float = 100.0
     check_interval: int = 100
     parallel: bool | None = None
+    restitution_speed_exponent: float = 0.0
+    restitution_reference_speed: float = 1.0
+    friction_anisotropy: float = 1.0
 
     def __post_init__(self) -> None:
         where = "engine settings"
@@ -106,6 +123,14 @@ class EngineSettings:
             raise InputError(f"{where}: parallel must be true, false or absent (auto), found {self.parallel!r}")
         if not isinstance(self.check_interval, int) or self.check_interval < 1:
             raise InputError(f"{where}: check_interval must be an integer >= 1, found {self.check_interval!r}")
+        a = self.restitution_speed_exponent
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) or a < 0:
+            raise InputError(f"{where}: restitution_speed_exponent must be a finite number >= 0 (0: constant "
+                             f"restitution), found {a!r}")
+        _positive(where, "restitution_reference_speed", self.restitution_reference_speed)
+        _positive(where, "friction_anisotropy", self.friction_anisotropy)
+        for name in ("restitution_speed_exponent", "restitution_reference_speed", "friction_anisotropy"):
+            object.__setattr__(self, name, float(getattr(self, name)))
 
     @property
     def rolling_code(self) -> int:
@@ -113,10 +138,16 @@ class EngineSettings:
         return ROLLING_MODELS.index(self.rolling_model)
 
     def to_dict(self) -> dict[str, Any]:
-        """The settings as a JSON/TOML-able dict (``time_step``/``skin`` omitted when None)."""
+        """The settings as a JSON/TOML-able dict (``time_step``/``skin`` omitted when None).
+
+        The extension options (:data:`EXTENSION_DEFAULTS`) are omitted at their defaults, so that the
+        record (and the run keys hashed from it) of a run with the plain law is what it was before they
+        existed; loading fills them in again.
+        """
         d = dataclasses.asdict(self)
         d["gravity"] = list(self.gravity)
-        return {k: v for k, v in d.items() if v is not None}
+        return {k: v for k, v in d.items() if v is not None and not (k in EXTENSION_DEFAULTS and
+                                                                        v == EXTENSION_DEFAULTS[k])}
 
 
 def _positive(where: str, name: str, v: Any) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
 from gingercal.dem.kernels.energy import elastic_energy
 from gingercal.dem.kernels.stepper import GROW, NAN, OK, RUNAWAY, run_steps, run_steps_serial
+from gingercal.dem.kernels.wall_geometry import SPHERE
 from gingercal.dem.settings import (
     MIN_STEPS_PER_CONTACT,
     PARALLEL_MIN_SPHERES,
@@ -39,8 +40,9 @@ _NEIGH = ("grid", "cell_of", "cell_start", "cell_list", "cell_xyz", "counts", "r
           "pair_tj", "old_start", "old_j", "old_ht", "old_hr", "tcount", "tstart", "tlist")
 _WALL = ("wall_type", "wall_body", "wall_mat", "wall_geom", "body_rot", "body_pivot0", "body_pivot", "body_vel",
          "body_omega", "build_rot", "build_pivot", "reach", "wcounts", "wall_start", "wall_k", "wht", "whr",
-         "old_wstart", "old_wk", "old_wht", "old_whr", "wact")
-_TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r")
+         "old_wstart", "old_wk", "old_wht", "old_whr", "wact", "wplain", "wsph", "wsph_x", "wgrid", "wcell_of",
+         "wcell_start", "wcell_list", "wcell_xyz")
+_TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
 def hertz_contact_time(m_star: float, R_star: float, E_star: float, v: float) -> float:
@@ -77,6 +79,12 @@ class Simulation:
         self.warnings: list[str] = []
         if _restore is not None:
             self.a = _restore["arrays"]
+            if "wplain" not in self.a:  # a checkpoint from before the fixed-sphere walls
+                self.a.update(self._wall_index(self.a["wall_type"]))
+            tab = materials.arrays()
+            for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
+                if k not in self.a:
+                    self.a[k] = np.ascontiguousarray(tab[k], dtype=np.float64)
             self.dt = float(_restore["dt"])
             self.rayleigh_dt = float(_restore["rayleigh_dt"])
             self.step = int(_restore["step"])
@@ -154,6 +162,7 @@ class Simulation:
         m = state.n_spheres
         n = state.n_clumps
         rolling_hist = self.settings.rolling_model == "epsd"
+        hist_w = self._history_width()
         # start small (grown inside the run when a rebuild needs more): memory per sphere matters at 1e6
         cap_p = 3 * m + 64
         cap_w = m // 2 + 16 if w["wall_type"].shape[0] else 1
@@ -189,7 +198,7 @@ class Simulation:
         a["old_start"] = np.zeros(m + 1, dtype=np.int64)
         a["tcount"] = np.zeros(m, dtype=np.int64)
         a["tstart"] = np.zeros(m + 1, dtype=np.int64)
-        self._alloc_pairs(a, cap_p, rolling_hist)
+        self._alloc_pairs(a, cap_p, rolling_hist, hist_w)
         a.update({k: np.ascontiguousarray(v) for k, v in w.items()})
         nb = w["body_rot"].shape[0]
         a["build_rot"] = w["body_rot"].copy()
@@ -198,17 +207,23 @@ class Simulation:
         a["wcounts"] = np.zeros(m, dtype=np.int64)
         a["wall_start"] = np.zeros(m + 1, dtype=np.int64)
         a["old_wstart"] = np.zeros(m + 1, dtype=np.int64)
-        self._alloc_walls(a, cap_w, rolling_hist)
+        self._alloc_walls(a, cap_w, rolling_hist, hist_w)
+        a.update(self._wall_index(w["wall_type"]))
         tab = self.materials.arrays()
         for k in _TABLE:
             a[k] = np.ascontiguousarray(tab[k], dtype=f8)
         return a
 
+    def _history_width(self) -> int:
+        # tangential ξ (3), plus the approach speed at first overlap with speed-dependent restitution
+        return 4 if self.settings.restitution_speed_exponent > 0 else 3
+
     @staticmethod
-    def _alloc_pairs(a: dict, cap: int, rolling_hist: bool, keep: bool = False) -> None:
+    def _alloc_pairs(a: dict, cap: int, rolling_hist: bool, hist_w: int = 3, keep: bool = False) -> None:
         # Growth keeps the live part of the current lists (the rebuild reads them as the old lists).
-        new = {"pair_j": np.zeros(cap, dtype=np.int32), "ht": np.zeros((cap, 3)), "pair_f": np.zeros((cap, 3)),
-               "pair_tj": np.zeros((cap, 3)), "old_j": np.zeros(cap, dtype=np.int32), "old_ht": np.zeros((cap, 3)),
+        new = {"pair_j": np.zeros(cap, dtype=np.int32), "ht": np.zeros((cap, hist_w)), "pair_f": np.zeros((cap, 3)),
+               "pair_tj": np.zeros((cap, 3)), "old_j": np.zeros(cap, dtype=np.int32),
+               "old_ht": np.zeros((cap, hist_w)),
                "tlist": np.zeros(cap, dtype=np.int32),
                "hr": np.zeros((cap if rolling_hist else 1, 3)), "old_hr": np.zeros((cap if rolling_hist else 1, 3))}
         if keep:
@@ -218,15 +233,27 @@ class Simulation:
         a.update(new)
 
     @staticmethod
-    def _alloc_walls(a: dict, cap: int, rolling_hist: bool, keep: bool = False) -> None:
-        new = {"wall_k": np.zeros(cap, dtype=np.int32), "wht": np.zeros((cap, 3)), "wact": np.zeros(cap, dtype=np.int8),
-               "old_wk": np.zeros(cap, dtype=np.int32), "old_wht": np.zeros((cap, 3)),
+    def _alloc_walls(a: dict, cap: int, rolling_hist: bool, hist_w: int = 3, keep: bool = False) -> None:
+        new = {"wall_k": np.zeros(cap, dtype=np.int32), "wht": np.zeros((cap, hist_w)),
+               "wact": np.zeros(cap, dtype=np.int8),
+               "old_wk": np.zeros(cap, dtype=np.int32), "old_wht": np.zeros((cap, hist_w)),
                "whr": np.zeros((cap if rolling_hist else 1, 3)), "old_whr": np.zeros((cap if rolling_hist else 1, 3))}
         if keep:
             for k, v in new.items():
                 old = a[k]
                 v[: old.shape[0]] = old
         a.update(new)
+
+    @staticmethod
+    def _wall_index(wall_type: np.ndarray) -> dict[str, np.ndarray]:
+        # the fixed-sphere elements are found through their own cell grid, the others one by one
+        sph = np.flatnonzero(wall_type == SPHERE).astype(np.int64)
+        k = sph.shape[0]
+        ncell = max(64, 2 * k)
+        return {"wplain": np.flatnonzero(wall_type != SPHERE).astype(np.int64), "wsph": sph,
+                "wsph_x": np.zeros((k, 3)), "wgrid": np.zeros(7), "wcell_of": np.zeros(k, dtype=np.int64),
+                "wcell_start": np.zeros(ncell + 1, dtype=np.int64), "wcell_list": np.zeros(k, dtype=np.int64),
+                "wcell_xyz": np.zeros((k, 3), dtype=np.int64)}
 
     # -- stepping --------------------------------------------------------------------------
 
@@ -249,14 +276,15 @@ class Simulation:
                    [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _TABLE]
             kernel = run_steps if self.parallel else run_steps_serial
             kernel(nsteps - int(info[0]) if nsteps else 0, self.dt, g[0], g[1], g[2], self.skin, s.rolling_code,
-                      s.clip_tension, s.epsd_damping, s.check_interval, s.max_speed, *args, rolling_hist, info)
+                   s.clip_tension, s.epsd_damping, s.check_interval, s.max_speed, s.restitution_speed_exponent,
+                   s.restitution_reference_speed, s.friction_anisotropy, *args, rolling_hist, info)
             status = int(info[1])
             if status == GROW:
                 need_p, need_w = int(info[3]), int(info[4])
                 if need_p > a["pair_j"].shape[0]:
-                    self._alloc_pairs(a, int(need_p * 1.3) + 64, rolling_hist, keep=True)
+                    self._alloc_pairs(a, int(need_p * 1.3) + 64, rolling_hist, a["ht"].shape[1], keep=True)
                 if need_w > a["wall_k"].shape[0]:
-                    self._alloc_walls(a, int(need_w * 1.3) + 16, rolling_hist, keep=True)
+                    self._alloc_walls(a, int(need_w * 1.3) + 16, rolling_hist, a["wht"].shape[1], keep=True)
                 log.debug("grew neighbour capacity to %d pairs, %d wall contacts", a["pair_j"].shape[0],
                           a["wall_k"].shape[0])
                 continue
@@ -357,11 +385,13 @@ class Simulation:
         ``kinetic_translational``, ``kinetic_rotational``, ``gravitational`` (−Σ m g·x),
         ``elastic_normal``, ``elastic_tangential``, ``elastic_rolling`` (stored in the contacts),
         ``dissipated_damping``, ``dissipated_friction``, ``dissipated_rolling`` (cumulative),
-        ``wall_work`` (cumulative work of moving walls on the particles) and ``total`` = kinetic +
-        gravitational + elastic + dissipated − wall work, which is conserved up to the integration
-        error.  ``dissipated_friction`` is the work absorbed by the tangential springs minus what
-        they store now: the Coulomb sliding loss, plus the energy the total-displacement Mindlin
-        spring gains or loses as its stiffness changes with the overlap.
+        ``wall_work`` (cumulative work of moving walls on the particles), ``cohesion`` (the potential
+        energy −½ k_c π R* δ² of the cohesive forces of the current contacts, <= 0; 0 without
+        cohesion) and ``total`` = kinetic + gravitational + elastic + cohesion + dissipated − wall
+        work, which is conserved up to the integration error.  ``dissipated_friction`` is the work
+        absorbed by the tangential springs minus what they store now: the Coulomb sliding loss, plus
+        the energy the total-displacement Mindlin spring gains or loses as its stiffness changes with
+        the overlap.
         """
         a = self.a
         g = np.asarray(self.settings.gravity)
@@ -371,7 +401,7 @@ class Simulation:
         el = elastic_energy(a["sx"], a["sr"], a["smat"], a["sclump"], a["cmass"], a["cinertia"], a["cpos"],
                             a["row_start"], a["pair_j"], a["ht"], a["hr"], a["wall_start"], a["wall_k"], a["wht"],
                             a["whr"], a["wall_type"], a["wall_body"], a["wall_mat"], a["wall_geom"], a["body_rot"],
-                            a["body_pivot0"], a["body_pivot"], a["E_star"], a["G_star"], a["mu_r"],
+                            a["body_pivot0"], a["body_pivot"], a["E_star"], a["G_star"], a["mu_r"], a["cohesion"],
                             self.settings.rolling_model == "epsd")
         d = a["esph"].sum(axis=0)
         # esph columns 1 and 2 hold the work absorbed by the tangential and rolling springs; what they
@@ -380,9 +410,11 @@ class Simulation:
             "kinetic_translational": ekt, "kinetic_rotational": ekr, "gravitational": eg,
             "elastic_normal": float(el[0]), "elastic_tangential": float(el[1]), "elastic_rolling": float(el[2]),
             "dissipated_damping": float(d[0]), "dissipated_friction": float(d[1] - el[1]),
-            "dissipated_rolling": float(d[2] - el[2]), "wall_work": float(d[3]),
+            "dissipated_rolling": float(d[2] - el[2]), "wall_work": float(d[3]), "cohesion": float(el[3]),
         }
         out["total"] = ekt + ekr + eg + float(el[0]) + float(d[0] + d[1] + d[2]) - float(d[3])
+        if el[3] != 0.0:  # without cohesion the total is the same sum as before, bit for bit
+            out["total"] += float(el[3])
         return out
 
     def contact_count(self) -> int:

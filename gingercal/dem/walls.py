@@ -1,8 +1,8 @@
-"""Walls: infinite and bounded planes, the inside of a finite cylinder and triangle meshes, each on a moving body.
+"""Walls: planes, rectangles, the inside of a cylinder, triangle meshes and fixed spheres, each on a moving body.
 
 Every wall is a rigid body that can translate at a prescribed velocity and rotate at a prescribed
 angular velocity about a pivot (which moves with the translation).  Walls are compiled into
-element arrays (one row per plane, rectangle, cylinder or triangle; see
+element arrays (one row per plane, rectangle, cylinder, triangle or sphere; see
 :mod:`gingercal.dem.kernels.wall_geometry`) that the kernels read in the body's reference frame.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gingercal.dem.kernels.wall_geometry import CYLINDER, PLANE, RECTANGLE, TRIANGLE
+from gingercal.dem.kernels.wall_geometry import CYLINDER, PLANE, RECTANGLE, SPHERE, TRIANGLE
 from gingercal.errors import FileFormatError, InputError
 
 GEOM_WIDTH = 16
@@ -161,7 +161,44 @@ class TriangleMesh:
         return cls(np.asarray(mesh.vertices) * scale, np.asarray(mesh.faces), material, motion or Motion())
 
 
-Wall = Plane | BoundedPlane | Cylinder | TriangleMesh
+@dataclass(frozen=True)
+class SphereSet:
+    """A wall body made of fixed spheres: centres (k, 3) m and radii (k,) m, in the body's reference pose.
+
+    Builds "a bed of fixed ginger pieces": the clump spheres of pieces glued to a plate (place each
+    piece's clump spheres in the world and pass them all here). A particle sphere of radius r touches
+    a wall sphere of radius R_w as two spheres do: Hertz with R* = r R_w / (r + R_w) (the rolling
+    radius likewise) and the particle's own mass (the wall is fixed: infinite mass). The spheres move
+    with the wall body (``motion``) like every other wall element.
+    """
+
+    centres: np.ndarray
+    radii: np.ndarray
+    material: int = 1
+    motion: Motion = field(default_factory=Motion)
+
+    def elements(self) -> list[tuple[int, np.ndarray]]:
+        c = np.asarray(self.centres, dtype=np.float64)
+        r = np.asarray(self.radii, dtype=np.float64).reshape(-1)
+        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] == 0:
+            raise InputError(f"wall: a sphere set needs centres (k, 3) with k >= 1, found {c.shape}")
+        if r.shape != (c.shape[0],):
+            raise InputError(f"wall: a sphere set needs one radius per centre, found {r.shape[0]} radii for "
+                             f"{c.shape[0]} centres")
+        if not np.all(np.isfinite(c)):
+            raise InputError("wall: sphere-set centres must be finite (m)")
+        if not (np.all(np.isfinite(r)) and np.all(r > 0)):
+            raise InputError("wall: sphere-set radii must be finite and > 0 (m)")
+        out = []
+        for k in range(c.shape[0]):
+            g = np.zeros(GEOM_WIDTH)
+            g[0:3] = c[k]
+            g[3] = r[k]
+            out.append((SPHERE, g))
+        return out
+
+
+Wall = Plane | BoundedPlane | Cylinder | TriangleMesh | SphereSet
 
 
 def compile_walls(walls: list) -> dict[str, np.ndarray]:
@@ -180,8 +217,9 @@ def compile_walls(walls: list) -> dict[str, np.ndarray]:
     vel = np.zeros((nb, 3))
     omega = np.zeros((nb, 3))
     for b, w in enumerate(walls):
-        if not isinstance(w, (Plane, BoundedPlane, Cylinder, TriangleMesh)):
-            raise InputError(f"wall {b}: expected Plane, BoundedPlane, Cylinder or TriangleMesh, found {type(w).__name__}")
+        if not isinstance(w, (Plane, BoundedPlane, Cylinder, TriangleMesh, SphereSet)):
+            raise InputError(f"wall {b}: expected Plane, BoundedPlane, Cylinder, TriangleMesh or SphereSet, found "
+                             f"{type(w).__name__}")
         for kind, g in w.elements():
             types.append(kind)
             bodies.append(b)
@@ -203,16 +241,42 @@ def compile_walls(walls: list) -> dict[str, np.ndarray]:
     }
 
 
+def _unit_sphere_triangles(subdivisions: int = 1) -> np.ndarray:
+    """(t, 3, 3) triangles of a unit sphere: an icosahedron subdivided ``subdivisions`` times (80 triangles for 1)."""
+    p = (1.0 + math.sqrt(5.0)) / 2.0
+    v = [(-1, p, 0), (1, p, 0), (-1, -p, 0), (1, -p, 0), (0, -1, p), (0, 1, p), (0, -1, -p), (0, 1, -p),
+         (p, 0, -1), (p, 0, 1), (-p, 0, -1), (-p, 0, 1)]
+    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2), (10, 7, 6),
+         (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10),
+         (8, 6, 7), (9, 8, 1)]
+    vv = np.array(v, dtype=np.float64)
+    tris = vv[np.array(f)]
+    tris /= np.linalg.norm(tris, axis=2, keepdims=True)
+    for _ in range(subdivisions):
+        a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+        ab, bc, ca = a + b, b + c, c + a
+        ab /= np.linalg.norm(ab, axis=1, keepdims=True)
+        bc /= np.linalg.norm(bc, axis=1, keepdims=True)
+        ca /= np.linalg.norm(ca, axis=1, keepdims=True)
+        tris = np.concatenate([np.stack(t, 1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+    return tris
+
+
+_SPHERE_TRIS = _unit_sphere_triangles(1)
+
+
 def wall_triangles(a: dict[str, np.ndarray], plane_size: float = 1.0, segments: int = 48) -> np.ndarray:
     """Triangles (t, 3, 3) m of every wall element in its current pose, for VTK output.
 
     Infinite planes are drawn as squares of side ``plane_size`` around their point; cylinders
-    with ``segments`` facets.
+    with ``segments`` facets; fixed spheres as subdivided icosahedra (80 triangles each).
     """
     tris = []
+    body_of_tri = []
     for w in range(a["wall_type"].shape[0]):
         g = a["wall_geom"][w]
         kind = a["wall_type"][w]
+        before = len(tris)
         if kind == PLANE or kind == RECTANGLE:
             n = g[3:6]
             if kind == PLANE:
@@ -236,18 +300,15 @@ def wall_triangles(a: dict[str, np.ndarray], plane_size: float = 1.0, segments: 
                 p0, p1 = c - h * u + rim[k], c - h * u + rim[k + 1]
                 p2, p3 = c + h * u + rim[k + 1], c + h * u + rim[k]
                 tris += [[p0, p1, p2], [p0, p2, p3]]
+        elif kind == SPHERE:
+            tris += list(g[0:3] + g[3] * _SPHERE_TRIS)
         else:
             tris.append(g[0:9].reshape(3, 3))
-        # pose: x = R (x_ref - pivot0) + pivot
+        body_of_tri += [a["wall_body"][w]] * (len(tris) - before)
     out = np.array(tris, dtype=np.float64).reshape(-1, 3, 3)
     if out.shape[0] == 0:
         return out
-    # map each triangle with its element's body transform
-    body_of_tri = []
-    for w in range(a["wall_type"].shape[0]):
-        kind = a["wall_type"][w]
-        count = 2 if kind in (PLANE, RECTANGLE) else (2 * segments if kind == CYLINDER else 1)
-        body_of_tri += [a["wall_body"][w]] * count
+    # pose of each triangle's element body: x = R (x_ref - pivot0) + pivot
     b = np.array(body_of_tri)
     R = a["body_rot"][b]
     return np.einsum("tij,tkj->tki", R, out - a["body_pivot0"][b][:, None, :]) + a["body_pivot"][b][:, None, :]

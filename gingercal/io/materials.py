@@ -46,6 +46,8 @@ FORMAT_VERSION = 1
 
 SOLID_PROPERTIES = ("density", "youngs_modulus", "poisson_ratio", "shear_modulus")
 CONTACT_PROPERTIES = ("restitution", "sliding_friction", "rolling_friction")
+#: Contact properties a pair may have; absent means 0 (``cohesion``: linear cohesion energy density, Pa).
+OPTIONAL_CONTACT_PROPERTIES = ("cohesion",)
 UNITS = {
     "density": "kg/m^3",
     "youngs_modulus": "Pa",
@@ -54,6 +56,7 @@ UNITS = {
     "restitution": "1",
     "sliding_friction": "1",
     "rolling_friction": "1",
+    "cohesion": "Pa",
 }
 
 _VALUE_KEYS = {"value", "command", "source", "created", "gingercal_version", "input", "input_sha256", "note", "ci95", "n"}
@@ -126,6 +129,7 @@ class Contact:
     restitution: Value
     sliding_friction: Value
     rolling_friction: Value
+    cohesion: Value | None = None  # optional: linear cohesion energy density, Pa (absent: 0)
 
 
 @dataclass(frozen=True)
@@ -186,6 +190,8 @@ def check_value(prop: str, v: float, where: str) -> None:
         raise InputError(f"{where}: restitution must be in (0, 1], found {v}")
     if prop in ("sliding_friction", "rolling_friction") and v < 0:
         raise InputError(f"{where}: {prop} must be >= 0, found {v}")
+    if prop == "cohesion" and v < 0:
+        raise InputError(f"{where}: cohesion must be >= 0 Pa (0: no cohesion), found {v}")
 
 
 # -- reading ----------------------------------------------------------------------------
@@ -245,13 +251,14 @@ def _parse_solid(path: Path, key: str, raw: Any, name_required: bool) -> Solid:
 def _parse_contact(path: Path, key: str, raw: Any) -> Contact:
     if not isinstance(raw, dict):
         raise _fail(path, f"[{key}] must be a table")
-    unknown = set(raw) - set(CONTACT_PROPERTIES)
+    allowed = CONTACT_PROPERTIES + OPTIONAL_CONTACT_PROPERTIES
+    unknown = set(raw) - set(allowed)
     if unknown:
-        raise _fail(path, f"[{key}] has unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(CONTACT_PROPERTIES)}")
+        raise _fail(path, f"[{key}] has unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(allowed)}")
     missing = [p for p in CONTACT_PROPERTIES if p not in raw]
     if missing:
         raise _fail(path, f"[{key}] is missing {', '.join(missing)}")
-    return Contact(**{p: _parse_value(path, f"{key}.{p}", p, raw[p]) for p in CONTACT_PROPERTIES})
+    return Contact(**{p: _parse_value(path, f"{key}.{p}", p, raw[p]) for p in allowed if p in raw})
 
 
 def parse_materials(doc: Mapping[str, Any], path: str | os.PathLike = "<materials>") -> Materials:
@@ -330,7 +337,8 @@ def to_toml_dict(m: Materials) -> dict[str, Any]:
         "format_version": FORMAT_VERSION,
         "particle": solid(m.particle, True),
         "walls": {k: solid(v, True) for k, v in m.walls.items()},
-        "contacts": {k: {p: getattr(c, p).to_toml() for p in CONTACT_PROPERTIES} for k, c in m.contacts.items()},
+        "contacts": {k: {p: getattr(c, p).to_toml() for p in CONTACT_PROPERTIES + OPTIONAL_CONTACT_PROPERTIES
+                         if getattr(c, p) is not None} for k, c in m.contacts.items()},
     }
 
 

@@ -113,11 +113,19 @@ class SceneMaterials:
         """JSON-able description: solids and the pairs the scene uses."""
         return {
             "solids": [dataclasses.asdict(s) | {"id": i} for i, s in enumerate(self.table.solids)],
-            "pairs": [{"a": self.table.solids[a].name, "b": self.table.solids[b].name,
-                       **dataclasses.asdict(p)} for (a, b), p in sorted(self.table.pairs.items())],
+            "pairs": [{"a": self.table.solids[a].name, "b": self.table.solids[b].name, **_pair_dict(p)}
+                      for (a, b), p in sorted(self.table.pairs.items())],
             "steel_id": self.steel,
             "overrides_particle_steel": dict(self.overrides),
         }
+
+
+def _pair_dict(p: PairSpec) -> dict[str, Any]:
+    """A pair's properties; ``cohesion`` only when set, so run keys of cohesionless runs stay as they were."""
+    d = dataclasses.asdict(p)
+    if not d.get("cohesion"):
+        d.pop("cohesion", None)
+    return d
 
 
 def scene_materials(materials: Materials | MaterialTable, overrides: Mapping[str, float] | None = None,

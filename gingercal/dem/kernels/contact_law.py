@@ -8,6 +8,9 @@ Exactly the law of docs/contact-law.md (the commercial code's defaults):
   ξ (total-displacement form), damping η_t = -2 sqrt(5/6) β sqrt(S_t m*), Coulomb rule as
   LIGGGHTS' tangential history model: when S_t |ξ| > μ |F_n|, ξ is cut back to
   μ |F_n| / S_t and the tangential force is the spring force alone.
+* Options (docs/contact-law.md): linear cohesion (attraction k_c π R* δ), anisotropic sliding
+  friction (κ = μ_across / μ_along about each clump's long axis), and a restitution that depends
+  on the impact speed (β of e_eff, :func:`effective_beta`).
 * Rolling: ``cdt`` (own ω of each body, lever arm to its centre of mass), ``cdt_liggghts``
   (relative ω, R_r = R_i R_j / (R_i + R_j)), ``epsd`` (Ai, Chen, Rotter & Ooi, Powder Technol.
   206 (2011) 269, model C: k_r = 2.25 S_n μ_r² R_r², |M^k| <= μ_r R_r F_n^e, damping
@@ -112,6 +115,108 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip,
     # (midpoint of the step's spring displacement: exact for the stored energy while sticking)
     e_fric = St * (0.5 * (p0 + x0) * tx + 0.5 * (p1 + x1) * ty + 0.5 * (p2 + x2) * tz) * dt
     return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, fne, e_damp, e_fric, x0, x1, x2
+
+
+@njit(**NJIT)
+def friction_factor(ax, ay, az, nx, ny, nz, tx, ty, tz, kappa):
+    """Anisotropy factor f = κ^{-1/2} cos²θ + κ^{1/2} sin²θ of one body's long axis a and the slip direction t.
+
+    θ is the angle in the tangent plane between t and a_t = a − (a·n) n; f = 1 when |a_t| < 1e-9
+    (the axis along the normal) or t = 0.  κ = μ_across / μ_along; f along the axis is κ^{-1/2},
+    across κ^{1/2}, so the geometric mean of the two coefficients stays μ.
+    """
+    an = ax * nx + ay * ny + az * nz
+    bx = ax - an * nx
+    by = ay - an * ny
+    bz = az - an * nz
+    b2 = bx * bx + by * by + bz * bz
+    t2 = tx * tx + ty * ty + tz * tz
+    if b2 < 1e-18 or t2 == 0.0:
+        return 1.0
+    bt = bx * tx + by * ty + bz * tz
+    c2 = bt * bt / (b2 * t2)
+    return c2 / math.sqrt(kappa) + math.sqrt(kappa) * (1.0 - c2)
+
+
+@njit(**NJIT)
+def anisotropy_factor(nx, ny, nz, vx, vy, vz, dt, x0, x1, x2, kappa, aix, aiy, aiz, ajx, ajy, ajz, two_bodies):
+    """Factor of μ_s of a contact with anisotropic friction (κ = μ_across / μ_along).
+
+    The slip direction t is the trial spring displacement ξ of :func:`hertz_mindlin` (the history
+    rotated into the tangent plane plus v_t Δt, the same operations), or the tangential velocity v_t
+    when ξ = 0.  Returns f_i (at a wall, ``two_bodies`` False) or sqrt(f_i f_j) (two clumps), with
+    ``ai``, ``aj`` the world long (body x) axes of the clumps; see :func:`friction_factor`.
+    """
+    vn = vx * nx + vy * ny + vz * nz
+    tx = vx - vn * nx
+    ty = vy - vn * ny
+    tz = vz - vn * nz
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
+    if old2 > 0.0:
+        xn = x0 * nx + x1 * ny + x2 * nz
+        x0 -= xn * nx
+        x1 -= xn * ny
+        x2 -= xn * nz
+        new2 = x0 * x0 + x1 * x1 + x2 * x2
+        if new2 > 0.0 and xn != 0.0:
+            s = math.sqrt(old2 / new2)
+            x0 *= s
+            x1 *= s
+            x2 *= s
+    x0 += tx * dt
+    x1 += ty * dt
+    x2 += tz * dt
+    if x0 * x0 + x1 * x1 + x2 * x2 == 0.0:
+        x0, x1, x2 = tx, ty, tz
+    f = friction_factor(aix, aiy, aiz, nx, ny, nz, x0, x1, x2, kappa)
+    if two_bodies:
+        f = math.sqrt(f * friction_factor(ajx, ajy, ajz, nx, ny, nz, x0, x1, x2, kappa))
+    return f
+
+
+@njit(**NJIT)
+def hertz_mindlin_ext(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip, dt, x0, x1, x2,
+                      kc, kappa, aix, aiy, aiz, ajx, ajy, ajz, two_bodies):
+    """:func:`hertz_mindlin` with linear cohesion and anisotropic sliding friction, as the force kernels apply them.
+
+    Extra parameters
+    ----------------
+    kc : float, Pa (J/m³)
+        Linear cohesion energy density: while overlapping, the attraction k_c π R* δ (k_c times
+        the Hertz contact area π a², a² = R* δ) is subtracted from the normal force.  The Coulomb
+        cap and the returned ``fne`` use the repulsive part F_n^e + F_n^d only (docs/contact-law.md).
+    kappa : float
+        Friction anisotropy κ = μ_across / μ_along (1: isotropic, exactly :func:`hertz_mindlin`).
+    aix, aiy, aiz, ajx, ajy, ajz : float
+        World long (body x) axes of the clumps of bodies i and j (unit vectors).
+    two_bodies : bool
+        True between two clumps (μ f with f = sqrt(f_i f_j)); False at a wall (f = f_i).
+    """
+    if kappa != 1.0:
+        mu = mu * anisotropy_factor(nx, ny, nz, vx, vy, vz, dt, x0, x1, x2, kappa, aix, aiy, aiz, ajx, ajy, ajz,
+                                    two_bodies)
+    fx, fy, fz, fne, e_damp, e_fric, x0, x1, x2 = hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta,
+                                                                mu, clip, dt, x0, x1, x2)
+    if kc > 0.0:
+        # linear cohesion: attraction k_c A, A = π R* δ, toward body j; conservative (its energy is a
+        # function of δ, −k_c π R* δ²/2, counted by the energy kernel)
+        fc = kc * math.pi * Rs * delta
+        fx += fc * nx
+        fy += fc * ny
+        fz += fc * nz
+    return fx, fy, fz, fne, e_damp, e_fric, x0, x1, x2
+
+
+@njit(**NJIT)
+def effective_beta(e, v0, alpha, vref):
+    """β of the speed-dependent restitution e_eff = clip(e (max(v0, 1e-3)/v_ref)^{-α}, 0.01, 0.99).
+
+    ``v0`` (m/s) is the normal approach speed the contact recorded at its first step of overlap.
+    """
+    ee = e * (max(v0, 1e-3) / vref) ** (-alpha)
+    ee = min(max(ee, 0.01), 0.99)
+    le = math.log(ee)
+    return le / math.sqrt(le * le + math.pi * math.pi)
 
 
 @njit(**NJIT)

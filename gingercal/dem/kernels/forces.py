@@ -13,19 +13,40 @@ import math
 
 from numba import njit, prange
 
-from gingercal.dem.kernels.contact_law import CDT, EPSD, hertz_mindlin, rolling_torque
-from gingercal.dem.kernels.wall_geometry import TRIANGLE, closest
+from gingercal.dem.kernels.contact_law import (
+    CDT,
+    EPSD,
+    anisotropy_factor,
+    effective_beta,
+    hertz_mindlin,
+    rolling_torque,
+)
+from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
+@njit(**NJIT)
+def long_axis(cquat, c):
+    """World direction of clump c's body x axis (its long principal axis), the first column of R(q)."""
+    w = cquat[c, 0]
+    x = cquat[c, 1]
+    y = cquat[c, 2]
+    z = cquat[c, 3]
+    return 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)
+
+
 @njit(**NJIT_PARALLEL)
-def pair_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f, pair_tj,
-                sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip, epsd_damping, dt, rolling_hist):
+def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f,
+                pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
+                epsd_damping, dt, rolling_hist, alpha, vref, kappa):
     """Forces of every sphere–sphere pair.
 
     Writes ``sf[i]``, ``st[i]`` (force, N, and torque about the sphere centre, N m, from the pairs
     of row i), ``pair_f[p]`` (force on i), ``pair_tj[p]`` (torque on j about its centre), and adds
     the dissipated energies of row i to ``esph[i, 0:3]`` (damping, friction, rolling), J.
+    ``cohesion`` and ``restitution`` are (nmat, nmat) tables (Pa, 1); ``alpha`` > 0 switches on the
+    speed-dependent restitution (the pair's approach speed at first overlap in ``ht[p, 3]``), with
+    reference speed ``vref`` (m/s); ``kappa`` != 1 the anisotropic friction.
     """
     m = sx.shape[0]
     for i in prange(m):
@@ -43,6 +64,8 @@ def pair_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, row_start
             if d2 >= rsum * rsum:
                 # not touching: the contact (if any) ended, its history with it
                 ht[p, 0] = ht[p, 1] = ht[p, 2] = 0.0
+                if alpha > 0.0:
+                    ht[p, 3] = 0.0
                 if rolling_hist:
                     hr[p, 0] = hr[p, 1] = hr[p, 2] = 0.0
                 pair_f[p, 0] = pair_f[p, 1] = pair_f[p, 2] = 0.0
@@ -74,9 +97,28 @@ def pair_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, row_start
             mi = smat[i]
             mj = smat[j]
             Es = E_star[mi, mj]
+            b = beta[mi, mj]
+            if alpha > 0.0:
+                if ht[p, 3] == 0.0:
+                    # first step of overlap: record the normal approach speed (>= 1e-3 m/s, so never 0)
+                    ht[p, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
+                b = effective_beta(restitution[mi, mj], ht[p, 3], alpha, vref)
+            mu = mu_s[mi, mj]
+            if kappa != 1.0:
+                ai0, ai1, ai2 = long_axis(cquat, ci)
+                aj0, aj1, aj2 = long_axis(cquat, cj)
+                mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, ht[p, 0], ht[p, 1], ht[p, 2], kappa, ai0, ai1,
+                                        ai2, aj0, aj1, aj2, True)
             fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
-                delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
+                delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], b, mu, clip, dt,
                 ht[p, 0], ht[p, 1], ht[p, 2])
+            kc = cohesion[mi, mj]
+            if kc > 0.0:
+                # linear cohesion k_c π R* δ, toward j (docs/contact-law.md); its energy: kernels/energy.py
+                fc = kc * math.pi * Rs * delta
+                fx += fc * nx
+                fy += fc * ny
+                fz += fc * nz
             ht[p, 0] = h0
             ht[p, 1] = h1
             ht[p, 2] = h2
@@ -171,11 +213,20 @@ def _mesh_duplicate(q, s, sx, sr, wall_start, wall_k, wall_type, wall_body, wall
     return False
 
 
+@njit(**NJIT)
+def _no_history(h, q):
+    # every column of a contact's history is zero (a contact that has not started)
+    for k in range(h.shape[1]):
+        if h[q, k] != 0.0:
+            return False
+    return True
+
+
 @njit(**NJIT_PARALLEL)
-def sphere_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
+def sphere_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
                   wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
-                  body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip,
-                  epsd_damping, dt, rolling_hist):
+                  body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion,
+                  restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa):
     """Complete each sphere's force and torque: the pairs where it is j, then its wall contacts.
 
     ``wact`` (cap,) int8 is scratch: for mesh slots 1 when a live contact this step, 0 when not
@@ -220,17 +271,18 @@ def sphere_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, tstart,
         # pass 2: a contact sliding onto a neighbouring triangle of the same mesh keeps its history
         for q in range(ws, we):
             w = wall_k[q]
-            if wact[q] != 1 or wall_type[w] != TRIANGLE or wht[q, 0] != 0.0 or wht[q, 1] != 0.0 or wht[q, 2] != 0.0:
+            if wact[q] != 1 or wall_type[w] != TRIANGLE or not _no_history(wht, q):
                 continue
             for q2 in range(ws, we):
                 w2 = wall_k[q2]
                 if q2 == q or wact[q2] != 0 or wall_type[w2] != TRIANGLE or wall_body[w2] != wall_body[w]:
                     continue
-                if wht[q2, 0] != 0.0 or wht[q2, 1] != 0.0 or wht[q2, 2] != 0.0:
-                    for k in range(3):
+                if not _no_history(wht, q2):
+                    for k in range(wht.shape[1]):
                         wht[q, k] = wht[q2, k]
                         wht[q2, k] = 0.0
-                        if rolling_hist:
+                    if rolling_hist:
+                        for k in range(3):
                             whr[q, k] = whr[q2, k]
                             whr[q2, k] = 0.0
                     break
@@ -241,6 +293,8 @@ def sphere_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, tstart,
                                                                wall_body, wall_geom, body_rot, body_pivot0, body_pivot)
             if wact[q] == 0 or not hit:
                 wht[q, 0] = wht[q, 1] = wht[q, 2] = 0.0
+                if alpha > 0.0:
+                    wht[q, 3] = 0.0
                 if rolling_hist:
                     whr[q, 0] = whr[q, 1] = whr[q, 2] = 0.0
                 continue
@@ -272,18 +326,38 @@ def sphere_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, tstart,
             mi = smat[s]
             mj = wall_mat[w]
             Es = E_star[mi, mj]
+            # R* = r at a surface; two spheres' reduced radius at a fixed wall sphere (also the rolling radius)
+            Rs = r
+            if wall_type[w] == SPHERE:
+                Rs = r * wall_geom[w, 3] / (r + wall_geom[w, 3])
+            bw = beta[mi, mj]
+            if alpha > 0.0:
+                if wht[q, 3] == 0.0:
+                    wht[q, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
+                bw = effective_beta(restitution[mi, mj], wht[q, 3], alpha, vref)
+            mu = mu_s[mi, mj]
+            if kappa != 1.0:
+                ax, ay, az = long_axis(cquat, c)
+                mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, wht[q, 0], wht[q, 1], wht[q, 2], kappa, ax, ay,
+                                        az, 0.0, 0.0, 0.0, False)
             fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
-                delta, nx, ny, nz, v0, v1, v2, r, cmass[c], Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
+                delta, nx, ny, nz, v0, v1, v2, Rs, cmass[c], Es, G_star[mi, mj], bw, mu, clip, dt,
                 wht[q, 0], wht[q, 1], wht[q, 2])
+            kc = cohesion[mi, mj]
+            if kc > 0.0:
+                fc = kc * math.pi * Rs * delta
+                fx += fc * nx
+                fy += fc * ny
+                fz += fc * nz
             wht[q, 0] = h0
             wht[q, 1] = h1
             wht[q, 2] = h2
             armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
             Ii = (cinertia[c, 0] + cinertia[c, 1] + cinertia[c, 2]) / 3.0 + cmass[c] * armi * armi
-            Sn = 2.0 * Es * math.sqrt(r * delta)
+            Sn = 2.0 * Es * math.sqrt(Rs * delta)
             k = q if rolling_hist else 0
             ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
-                model, mu_r[mi, mj], fne, nx, ny, nz, cw[c, 0], cw[c, 1], cw[c, 2], ww0, ww1, ww2, armi, -1.0, r, Sn,
+                model, mu_r[mi, mj], fne, nx, ny, nz, cw[c, 0], cw[c, 1], cw[c, 2], ww0, ww1, ww2, armi, -1.0, Rs, Sn,
                 Ii, epsd_damping, dt, whr[k, 0], whr[k, 1], whr[k, 2])
             if rolling_hist:
                 whr[q, 0] = g0

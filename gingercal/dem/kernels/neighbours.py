@@ -159,8 +159,12 @@ def _find(keys, lo, hi, v):
 
 @njit(**NJIT_PARALLEL)
 def carry_history(row_start, keys, old_start, old_keys, old_nrows, old_ht, old_hr, ht, hr, rolling_hist):
-    """Copy the histories of the pairs (or wall contacts) that survive a rebuild; zero the new ones."""
+    """Copy the histories of the pairs (or wall contacts) that survive a rebuild; zero the new ones.
+
+    ``ht`` has 3 columns (tangential ξ, m) or 4 (and the approach speed at first overlap, m/s).
+    """
     m = row_start.shape[0] - 1
+    wide = ht.shape[1] > 3
     for i in prange(m):
         for p in range(row_start[i], row_start[i + 1]):
             q = -1
@@ -172,6 +176,8 @@ def carry_history(row_start, keys, old_start, old_keys, old_nrows, old_ht, old_h
                 ht[p, 0] = old_ht[q, 0]
                 ht[p, 1] = old_ht[q, 1]
                 ht[p, 2] = old_ht[q, 2]
+                if wide:
+                    ht[p, 3] = old_ht[q, 3]
                 if rolling_hist:
                     hr[p, 0] = old_hr[q, 0]
                     hr[p, 1] = old_hr[q, 1]
@@ -180,6 +186,8 @@ def carry_history(row_start, keys, old_start, old_keys, old_nrows, old_ht, old_h
                 ht[p, 0] = 0.0
                 ht[p, 1] = 0.0
                 ht[p, 2] = 0.0
+                if wide:
+                    ht[p, 3] = 0.0
                 if rolling_hist:
                     hr[p, 0] = 0.0
                     hr[p, 1] = 0.0
@@ -202,16 +210,66 @@ def transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist):
         tcount[j] += 1
 
 
+@njit(**NJIT)
+def wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
+                     wcell_of, wcell_start, wcell_list, wcell_xyz):
+    """Bin the fixed-sphere wall elements (indices ``wsph``) into a hashed world-frame cell grid.
+
+    ``wgrid`` (7,) receives lo (3), the cell size h = r_max + R_w,max + skin (a particle sphere and a
+    wall sphere closer than the skin are then in neighbouring cells), the number of buckets and
+    two unused slots.  ``wsph_x`` (k, 3) receives the elements' current world centres.  Nothing is
+    done without sphere elements.
+    """
+    k = wsph.shape[0]
+    if k == 0:
+        return
+    rw = 0.0
+    for e in range(k):
+        w = wsph[e]
+        b = wall_body[w]
+        g0 = wall_geom[w, 0] - body_pivot0[b, 0]
+        g1 = wall_geom[w, 1] - body_pivot0[b, 1]
+        g2 = wall_geom[w, 2] - body_pivot0[b, 2]
+        for a in range(3):
+            wsph_x[e, a] = body_rot[b, a, 0] * g0 + body_rot[b, a, 1] * g1 + body_rot[b, a, 2] * g2 + body_pivot[b, a]
+        rw = max(rw, wall_geom[w, 3])
+    lo0 = wsph_x[0, 0]
+    lo1 = wsph_x[0, 1]
+    lo2 = wsph_x[0, 2]
+    for e in range(1, k):
+        lo0 = min(lo0, wsph_x[e, 0])
+        lo1 = min(lo1, wsph_x[e, 1])
+        lo2 = min(lo2, wsph_x[e, 2])
+    nb = 1
+    while nb * 2 <= wcell_start.shape[0] - 1:
+        nb *= 2
+    wgrid[0] = lo0
+    wgrid[1] = lo1
+    wgrid[2] = lo2
+    wgrid[3] = rmax + rw + skin
+    wgrid[4] = nb
+    bin_spheres(wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz)
+
+
 @njit(**NJIT_PARALLEL)
 def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, counts,
-              row_start, wall_k, fill):
-    """Count or write, for each sphere, the wall elements closer than the skin (rows sorted by element)."""
+              row_start, wall_k, fill, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+    """Count or write, for each sphere, the wall elements closer than the skin (rows sorted by element).
+
+    The elements ``wplain`` (planes, rectangles, cylinders, triangles) are tested one by one; the
+    fixed-sphere elements ``wsph`` only from the 27 cells of the grid of :func:`wall_sphere_grid`
+    around the sphere (a bed of thousands of wall spheres costs a few tests per particle sphere).
+    """
     m = x.shape[0]
-    nw = wall_type.shape[0]
+    nwp = wplain.shape[0]
+    nws = wsph.shape[0]
+    h = wgrid[3]
+    nb = int(wgrid[4])
     for s in prange(m):
         k = 0
         base = row_start[s] if fill else 0
-        for w in range(nw):
+        for e in range(nwp):
+            w = wplain[e]
             b = wall_body[w]
             d0 = x[s, 0] - body_pivot[b, 0]
             d1 = x[s, 1] - body_pivot[b, 1]
@@ -225,6 +283,46 @@ def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0
                 if fill:
                     wall_k[base + k] = w
                 k += 1
+        if nws > 0:
+            i0 = int(math.floor((x[s, 0] - wgrid[0]) / h))
+            i1 = int(math.floor((x[s, 1] - wgrid[1]) / h))
+            i2 = int(math.floor((x[s, 2] - wgrid[2]) / h))
+            for c2 in range(-1, 2):
+                for c1 in range(-1, 2):
+                    for c0 in range(-1, 2):
+                        a0 = i0 + c0
+                        a1 = i1 + c1
+                        a2 = i2 + c2
+                        cc = _bucket(a0, a1, a2, nb)
+                        for q in range(wcell_start[cc], wcell_start[cc + 1]):
+                            e = wcell_list[q]
+                            if wcell_xyz[e, 0] != a0 or wcell_xyz[e, 1] != a1 or wcell_xyz[e, 2] != a2:
+                                continue
+                            w = wsph[e]
+                            b = wall_body[w]
+                            d0 = x[s, 0] - body_pivot[b, 0]
+                            d1 = x[s, 1] - body_pivot[b, 1]
+                            d2 = x[s, 2] - body_pivot[b, 2]
+                            y0 = (body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2
+                                  + body_pivot0[b, 0])
+                            y1 = (body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2
+                                  + body_pivot0[b, 1])
+                            y2 = (body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2
+                                  + body_pivot0[b, 2])
+                            hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
+                            if hit:
+                                if fill:
+                                    wall_k[base + k] = w
+                                k += 1
+            if fill:
+                # insertion sort of the row by element: carry_history looks contacts up by binary search
+                for a in range(base + 1, base + k):
+                    v = wall_k[a]
+                    c = a - 1
+                    while c >= base and wall_k[c] > v:
+                        wall_k[c + 1] = wall_k[c]
+                        c -= 1
+                    wall_k[c + 1] = v
         if not fill:
             counts[s] = k
 

@@ -31,6 +31,7 @@ from gingercal.dem.kernels.neighbours import (
     transpose,
     wall_reach,
     wall_scan,
+    wall_sphere_grid,
 )
 from gingercal.numba_config import NJIT
 
@@ -41,14 +42,17 @@ OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
 def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr,
             old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type, wall_body, wall_geom, body_rot,
             body_pivot0, body_pivot, build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr,
-            old_wstart, old_wk, old_wht, old_whr, sx_build, rolling_hist, info):
+            old_wstart, old_wk, old_wht, old_whr, sx_build, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start,
+            wcell_list, wcell_xyz, rolling_hist, info):
     """Rebuild the pair list and the wall candidates, carrying histories over; 0, or GROW if too small."""
     m = sx.shape[0]
     grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
     bin_spheres(sx, grid, cell_of, cell_start, cell_list, cell_xyz)
     pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, False)
+    wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
+                     wcell_of, wcell_start, wcell_list, wcell_xyz)
     wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts, wall_start,
-              wall_k, False)
+              wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
     npairs = 0
     nwall = 0
     for s in range(m):
@@ -64,14 +68,14 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
         old_wstart[s] = wall_start[s]
     for p in range(row_start[m]):
         old_j[p] = pair_j[p]
-        for k in range(3):
+        for k in range(ht.shape[1]):
             old_ht[p, k] = ht[p, k]
         if rolling_hist:
             for k in range(3):
                 old_hr[p, k] = hr[p, k]
     for p in range(wall_start[m]):
         old_wk[p] = wall_k[p]
-        for k in range(3):
+        for k in range(wht.shape[1]):
             old_wht[p, k] = wht[p, k]
         if rolling_hist:
             for k in range(3):
@@ -82,7 +86,7 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
     transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist)
     prefix(wcounts, wall_start)
     wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts, wall_start,
-              wall_k, True)
+              wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
     carry_history(wall_start, wall_k, old_wstart, old_wk, m, old_wht, old_whr, wht, whr, rolling_hist)
     for s in range(m):
         for k in range(3):
@@ -100,19 +104,23 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
 
 
 @njit(**NJIT)
-def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_interval, max_speed,
+def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_interval, max_speed, alpha, vref, kappa,
               cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cdisp, clump_start,
               sclump, soffset, sr, smat, sx, sx_build, sf, st, esph,
               rmax, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr, pair_f, pair_tj,
               old_start, old_j, old_ht, old_hr, tcount, tstart, tlist,
               wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega,
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
-              old_whr, wact, E_star, G_star, beta, mu_s, mu_r, rolling_hist, info):
+              old_whr, wact, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
+              E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
     ``info[5] == 1`` on entry resumes a step whose rebuild needed growth: its drift is not repeated.
     ``info[6] == 1`` forces a rebuild at the first step (after set-up or a change of walls).
-    ``nsteps == 0`` only evaluates the forces of the current state (no motion, no history change).
+    ``nsteps == 0`` only evaluates the forces of the current state (no motion, no history change
+    except the approach speed a contact records at its first overlap when ``alpha`` > 0).
+    ``alpha``, ``vref`` (m/s): speed-dependent restitution (off at 0); ``kappa``: friction anisotropy
+    (isotropic at 1); ``cohesion`` (Pa), ``restitution``: (nmat, nmat) tables (docs/contact-law.md).
     """
     resume = info[5] == 1
     force = info[6] == 1 or resume
@@ -138,7 +146,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                              pair_j, ht, hr, old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type,
                              wall_body, wall_geom, body_rot, body_pivot0, body_pivot, build_rot, build_pivot, reach,
                              wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht, old_whr, sx_build,
-                             rolling_hist, info)
+                             wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz, rolling_hist,
+                             info)
             if status != OK:
                 info[1] = status
                 info[5] = 0 if prime else 1
@@ -147,13 +156,13 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             info[6] = 0
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
-        pair_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f,
-                    pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip, epsd_damping, dt,
-                    rolling_hist)
-        sphere_forces(sx, sr, smat, sclump, cpos, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
+        pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f,
+                    pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
+                    epsd_damping, dt, rolling_hist, alpha, vref, kappa)
+        sphere_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
                       wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
-                      body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip,
-                      epsd_damping, dt, rolling_hist)
+                      body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion,
+                      restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa)
         gather_kick(cpos, cquat, cvel, cL, cmass, clump_start, sx, sf, st, cforce, ctorque, g0, g1, g2, dt)
         if prime:
             break

@@ -9,6 +9,9 @@ Element types and their 16-float geometry rows (``geom``):
   radius (6), half-length (7).  Spheres inside the mantle touch it; beyond the open ends any
   sphere can touch the rim circles (a lifted cylinder drags its bottom rim through the pile).
 * 3 triangle: vertices a (0:3), b (3:6), c (6:9).  Two-sided.
+* 4 fixed sphere: centre c (0:3), radius R_w (3).  gap = |x - c| - R_w, normal from the wall
+  sphere's centre toward the particle sphere's centre, feature 0 (a bed of glued pieces is a
+  set of these; the contact law uses the two-sphere reduced radius, see kernels/forces.py).
 
 Every function returns ``(hit, gap, nx, ny, nz, feature)`` for a sphere centre x and radius r:
 ``gap`` is the distance from the centre to the surface (overlap = r - gap), ``n`` the unit normal
@@ -24,7 +27,7 @@ from numba import njit
 
 from gingercal.numba_config import NJIT
 
-PLANE, RECTANGLE, CYLINDER, TRIANGLE = 0, 1, 2, 3
+PLANE, RECTANGLE, CYLINDER, TRIANGLE, SPHERE = 0, 1, 2, 3, 4
 
 
 @njit(**NJIT)
@@ -149,6 +152,19 @@ def _triangle(g, x0, x1, x2, r, margin):
 
 
 @njit(**NJIT)
+def _sphere(g, x0, x1, x2, r, margin):
+    v0 = x0 - g[0]
+    v1 = x1 - g[1]
+    v2 = x2 - g[2]
+    d = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if d < 1e-300:
+        # concentric spheres: no normal (cannot happen for a sphere that came from outside)
+        return False, 0.0, 0.0, 0.0, 1.0, 0
+    gap = d - g[3]
+    return gap < r + margin, gap, v0 / d, v1 / d, v2 / d, 0
+
+
+@njit(**NJIT)
 def closest(kind, g, x0, x1, x2, r, margin):
     """Dispatch on the element type; see the module docstring for the returned tuple."""
     if kind == PLANE:
@@ -157,4 +173,6 @@ def closest(kind, g, x0, x1, x2, r, margin):
         return _rectangle(g, x0, x1, x2, r, margin)
     if kind == CYLINDER:
         return _cylinder(g, x0, x1, x2, r, margin)
+    if kind == SPHERE:
+        return _sphere(g, x0, x1, x2, r, margin)
     return _triangle(g, x0, x1, x2, r, margin)
