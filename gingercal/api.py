@@ -229,6 +229,15 @@ _LAZY: dict[str, tuple[str, str]] = {
     # stop=..., output=...)) or simulate("custom", ..., scene_file=...); docs/scene-file.md.
     "CustomOptions": ("gingercal.scenes.custom", "CustomOptions"),
     "draw_profile_overlay": ("gingercal.scenes.render", "draw_profile_overlay"),
+    # --- particle-particle scenes (issue 5, H3): run_scene("two-incline" | "pp-tilt" | "pp-roll", pieces,
+    # particle_particle_materials(scene_materials(...), {"restitution": ...}), options); docs/scenes.md.
+    "TwoInclineOptions": ("gingercal.scenes.two_incline", "TwoInclineOptions"),
+    "PpTiltOptions": ("gingercal.scenes.pp_tilt", "PpTiltOptions"),
+    "PpRollOptions": ("gingercal.scenes.pp_roll", "PpRollOptions"),
+    "BedOptions": ("gingercal.scenes.bed", "BedOptions"),
+    "build_bed": ("gingercal.scenes.bed", "build_bed"),
+    "half_piece": ("gingercal.scenes.bed", "half_piece"),
+    "particle_particle_materials": ("gingercal.scenes.bed", "particle_particle_materials"),
 }
 
 

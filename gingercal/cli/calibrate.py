@@ -82,11 +82,21 @@ def _simulate(test: str, csv: Path, pieces: Path, materials: Optional[Path], rep
         f"Simulated vs measured: {r.run.title} ({pieces}, {len(r.run.repeats)} repeats)",
         ["quantity", "measured (bench)", "simulated", "relative error %"],
         [[f"{r.observable} ({shown})", r.measured * scale, r.simulated * scale, 100 * r.observable_error],
-         [f"{prop} (DEM input {value:.4g})", r.measured_parameter, r.apparent_parameter, 100 * r.parameter_error]],
+         *_partner_rows(r, scale, shown),
+         [f"{prop} (DEM input {value:.4g}, {r.pair})", r.measured_parameter, r.apparent_parameter,
+          100 * r.parameter_error]],
         caption="simulated parameter: the bench formula on the simulated mean (the lab's convention); "
                 f"mean of per-repeat apparent values {r.apparent_parameter_mean:.4g}",
     ))
     emit_json(json_path, r.to_json())
+
+
+def _partner_rows(r: Any, scale: float, shown: str) -> list:
+    # pp-restitution: the second landing Z2 beside Z1 (the formula needs both)
+    p = r.partner
+    if not p:
+        return []
+    return [[f"{p['observable']} ({shown})", p["measured"] * scale, p["simulated"] * scale, 100 * p["relative_error"]]]
 
 
 def _run(test: str, csv: Path, options: dict[str, Any], json_path: Optional[Path], update: Optional[Path],
@@ -117,7 +127,7 @@ def _run(test: str, csv: Path, options: dict[str, Any], json_path: Optional[Path
 
 def _bench_or_simulate(test: str, csv: Path, opts: dict, json_path, update, drop_bad_rows: bool, simulate,
                        materials, repeats: int, seed: int, sim_out, sets, inverse: bool, tolerance: float) -> None:
-    """The particle-steel tests: the bench calibration, then optionally its simulation check or inverse."""
+    """The bench calibration, then optionally its simulation check or (particle-steel tests) its inverse."""
     if inverse and simulate is None:
         raise InputError("--inverse needs --simulate CLUMP_OR_POPULATION (the pieces to simulate)")
     if simulate is not None and inverse:
@@ -179,17 +189,23 @@ def pp_restitution(
     h1_mm: float = typer.Option(200.0, "--h1-mm", help="Height H1 of the first impact point above the floor."),
     h2_mm: float = typer.Option(500.0, "--h2-mm", help="Height H2 of the second impact point above the floor."),
     json_path: Optional[Path] = _JSON, update: Optional[Path] = _UPDATE, drop_bad_rows: bool = _DROP,
+    simulate: Optional[Path] = _SIM, materials: Optional[Path] = _MATS, repeats: int = _REPEATS, seed: int = _SEED,
+    sim_out: Optional[Path] = _SIM_OUT, sets: Optional[list[str]] = _SET,
 ) -> None:
     """Particle-particle restitution from the two-incline landings (min/max give the design range)."""
-    _run("pp-restitution", csv, {"drop_height_mm": drop_height_mm, "h1_mm": h1_mm, "h2_mm": h2_mm},
-         json_path, update, drop_bad_rows)
+    _bench_or_simulate("pp-restitution", csv, {"drop_height_mm": drop_height_mm, "h1_mm": h1_mm, "h2_mm": h2_mm},
+                       json_path, update, drop_bad_rows, simulate, materials, repeats, seed, sim_out, sets, False,
+                       0.25)
 
 
 @calibrate_app.command("pp-sliding")
 def pp_sliding(csv: Path = _CSV, json_path: Optional[Path] = _JSON, update: Optional[Path] = _UPDATE,
-               drop_bad_rows: bool = _DROP) -> None:
+               drop_bad_rows: bool = _DROP, simulate: Optional[Path] = _SIM, materials: Optional[Path] = _MATS,
+               repeats: int = _REPEATS, seed: int = _SEED, sim_out: Optional[Path] = _SIM_OUT,
+               sets: Optional[list[str]] = _SET) -> None:
     """Particle-particle sliding friction tan(alpha) on a ginger surface."""
-    _run("pp-sliding", csv, {}, json_path, update, drop_bad_rows)
+    _bench_or_simulate("pp-sliding", csv, {}, json_path, update, drop_bad_rows, simulate, materials, repeats, seed,
+                       sim_out, sets, False, 0.25)
 
 
 @calibrate_app.command("pp-rolling")
@@ -199,10 +215,13 @@ def pp_rolling(
     plate_height_mm: float = typer.Option(300.0, "--plate-height-mm",
                                           help="Height Q of the plate end above the floor (lab: not stated)."),
     json_path: Optional[Path] = _JSON, update: Optional[Path] = _UPDATE, drop_bad_rows: bool = _DROP,
+    simulate: Optional[Path] = _SIM, materials: Optional[Path] = _MATS, repeats: int = _REPEATS, seed: int = _SEED,
+    sim_out: Optional[Path] = _SIM_OUT, sets: Optional[list[str]] = _SET,
 ) -> None:
     """Particle-particle rolling friction, corrected formula 1 - Z3^2 / (2 D (Q - Z3))."""
-    _run("pp-rolling", csv, {"release_height_mm": release_height_mm, "plate_height_mm": plate_height_mm},
-         json_path, update, drop_bad_rows)
+    _bench_or_simulate("pp-rolling", csv, {"release_height_mm": release_height_mm, "plate_height_mm": plate_height_mm},
+                       json_path, update, drop_bad_rows, simulate, materials, repeats, seed, sim_out, sets, False,
+                       0.25)
 
 
 def register(app: typer.Typer) -> None:

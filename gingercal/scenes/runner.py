@@ -25,6 +25,7 @@ from gingercal.io.materials import read_materials
 from gingercal.io.provenance import provenance
 from gingercal.io.toml_file import read_toml
 from gingercal.scenes import custom, drop, repose, roll, tilt
+from gingercal.scenes import pp_roll, pp_tilt, two_incline
 from gingercal.scenes.custom_schema import TABLES as CUSTOM_TABLES, tables_from_file
 from gingercal.scenes.base import (
     ROLLING_CONVENTIONS, Piece, Progress, RepeatResult, SceneMaterials, options_from_mapping, pieces_from,
@@ -45,6 +46,9 @@ SCENES: dict[str, tuple[ModuleType, type]] = {
     "roll": (roll, roll.RollOptions),
     "repose": (repose, repose.ReposeOptions),
     "custom": (custom, custom.CustomOptions),
+    "two-incline": (two_incline, two_incline.TwoInclineOptions),
+    "pp-tilt": (pp_tilt, pp_tilt.PpTiltOptions),
+    "pp-roll": (pp_roll, pp_roll.PpRollOptions),
 }
 
 
@@ -53,8 +57,7 @@ def get_scene(name: str) -> tuple[ModuleType, type]:
     try:
         return SCENES[name]
     except KeyError:
-        raise InputError(f"unknown scene {name!r}; scenes are: {', '.join(SCENES)} (two-incline, pp-tilt and pp-roll "
-                         "are not implemented yet)") from None
+        raise InputError(f"unknown scene {name!r}; scenes are: {', '.join(SCENES)}") from None
 
 
 @dataclass(frozen=True)

@@ -162,31 +162,39 @@ def _angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
-def run_repeat(piece: Piece, mats: SceneMaterials, options: TiltOptions, engine: EngineSettings,
-               rng: np.random.Generator, repeat: int = 0, progress: Progress | None = None,
-               snapshot: Callable | None = None, snapshot_every: float | None = None) -> RepeatResult:
-    """Settle one piece on the flat plate, tilt the plate, and find the angle at which it starts to slide."""
-    settings = scene_engine(engine, mats.table, [piece], mats.steel, options.impact_speed())
-    axis = np.array([1.0, 0, 0]) if options.long_axis == "downhill" else np.array([0.0, 1.0, 0])
-    q = lying_orientation(rng, axis, np.array([0.0, 0, 1.0]), options.tilt_sd_deg)
-    pos = place_touching(piece.template, q, np.zeros(3), np.array([0.0, 0, 1.0]), options.gap)
-    state = assemble([piece.template], [0], pos[None, :], q[None, :], material=PARTICLE)
-    plate = BoundedPlane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0),
-                         (0.5 * options.plate_length, 0.5 * options.plate_width), material=mats.steel,
-                         motion=Motion(pivot=(0.0, 0.0, 0.0)))
-    sim = Simulation(state, mats.table, [plate], settings)
-    drv = Driver(sim, options.sample_interval, repeat, progress, snapshot, snapshot_every)
-    flags: list[str] = []
-    rest = RestDetector(options.rest_energy, options.rest_hold)
-    drv.phase = "settling"
-    while not rest.update(sim):
-        if sim.time >= options.settle_time_max:
-            flags.append(f"not at rest after {options.settle_time_max:g} s of settling; tilted anyway")
-            break
-        drv.advance()
-    settle_time = sim.time
+def tilt_to_onset(sim: Simulation, drv: Driver, options: Any, flags: list, bodies: tuple = (0,)) -> tuple:
+    """Tilt the plate from rest until the piece slides; the onset of sliding (also used by ``pp-tilt``).
+
+    Sets the angular velocity (about y, ``options.tilt_rate_deg_s``) of every wall body in ``bodies``
+    (body 0 is the plate whose angle is measured; a bed of fixed pieces glued to it turns with it),
+    then follows the downhill displacement of clump 0 in the plate's frame: a run of
+    ``slide_threshold`` without more than ``max_run_rotation_deg`` of turning is the slide, its onset
+    extrapolated back by :func:`onset_angle`.  Appends to ``flags`` what went wrong.
+
+    Parameters
+    ----------
+    sim : Simulation
+        Clump 0 at rest on the plate.
+    drv : Driver
+    options : TiltOptions or any object with its onset fields
+        ``tilt_rate_deg_s``, ``quiet_speed``, ``slide_threshold``, ``max_run_rotation_deg``,
+        ``onset_fraction``, ``max_angle_deg``.
+    flags : list of str
+    bodies : tuple of int
+        Wall bodies that turn together.
+
+    Returns
+    -------
+    crit : float, rad
+        Critical angle (NaN if the piece did not slide).
+    thr : float, rad
+        Plate angle when the run reached the threshold.
+    rot : float, deg
+        Rotation of the piece relative to the plate before the onset.
+    """
     omega = math.radians(options.tilt_rate_deg_s)
-    sim.set_wall_motion(0, angular_velocity=(0.0, omega, 0.0))
+    for b in bodies:
+        sim.set_wall_motion(b, angular_velocity=(0.0, omega, 0.0))
 
     def in_plate(sim_: Simulation) -> tuple[np.ndarray, np.ndarray]:
         Rp = sim_.a["body_rot"][0]
@@ -234,6 +242,33 @@ def run_repeat(piece: Piece, mats: SceneMaterials, options: TiltOptions, engine:
         rot = float(rots[min(k, len(rots) - 1)])
     else:
         rot = math.nan
+    return crit, thr, rot
+
+
+def run_repeat(piece: Piece, mats: SceneMaterials, options: TiltOptions, engine: EngineSettings,
+               rng: np.random.Generator, repeat: int = 0, progress: Progress | None = None,
+               snapshot: Callable | None = None, snapshot_every: float | None = None) -> RepeatResult:
+    """Settle one piece on the flat plate, tilt the plate, and find the angle at which it starts to slide."""
+    settings = scene_engine(engine, mats.table, [piece], mats.steel, options.impact_speed())
+    axis = np.array([1.0, 0, 0]) if options.long_axis == "downhill" else np.array([0.0, 1.0, 0])
+    q = lying_orientation(rng, axis, np.array([0.0, 0, 1.0]), options.tilt_sd_deg)
+    pos = place_touching(piece.template, q, np.zeros(3), np.array([0.0, 0, 1.0]), options.gap)
+    state = assemble([piece.template], [0], pos[None, :], q[None, :], material=PARTICLE)
+    plate = BoundedPlane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0),
+                         (0.5 * options.plate_length, 0.5 * options.plate_width), material=mats.steel,
+                         motion=Motion(pivot=(0.0, 0.0, 0.0)))
+    sim = Simulation(state, mats.table, [plate], settings)
+    drv = Driver(sim, options.sample_interval, repeat, progress, snapshot, snapshot_every)
+    flags: list[str] = []
+    rest = RestDetector(options.rest_energy, options.rest_hold)
+    drv.phase = "settling"
+    while not rest.update(sim):
+        if sim.time >= options.settle_time_max:
+            flags.append(f"not at rest after {options.settle_time_max:g} s of settling; tilted anyway")
+            break
+        drv.advance()
+    settle_time = sim.time
+    crit, thr, rot = tilt_to_onset(sim, drv, options, flags)
     obs = {
         "critical_angle_deg": math.degrees(crit),
         "threshold_angle_deg": math.degrees(thr),
