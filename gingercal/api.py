@@ -229,6 +229,15 @@ _LAZY: dict[str, tuple[str, str]] = {
     # stop=..., output=...)) or simulate("custom", ..., scene_file=...); docs/scene-file.md.
     "CustomOptions": ("gingercal.scenes.custom", "CustomOptions"),
     "draw_profile_overlay": ("gingercal.scenes.render", "draw_profile_overlay"),
+    # --- diagnose (issue 8): diagnose(study, out, DiagnoseOptions(...), cache=, scheduler=, ...) -> Diagnosis;
+    # make_twin(template, out, effect, strength, seed, repeats, noise) -> paths of the twin study and answer key.
+    "diagnose": ("gingercal.diagnose.run", "diagnose"),
+    "DiagnoseOptions": ("gingercal.diagnose.run", "DiagnoseOptions"),
+    "Diagnosis": ("gingercal.diagnose.run", "Diagnosis"),
+    "make_twin": ("gingercal.diagnose.twin", "make_twin"),
+    "read_study": ("gingercal.diagnose.study", "read_study"),
+    "write_study": ("gingercal.diagnose.study", "write_study"),
+    "EFFECT_LIBRARY": ("gingercal.diagnose.effects", "LIBRARY"),
     # --- particle-particle scenes (issue 5, H3): run_scene("two-incline" | "pp-tilt" | "pp-roll", pieces,
     # particle_particle_materials(scene_materials(...), {"restitution": ...}), options); docs/scenes.md.
     "TwoInclineOptions": ("gingercal.scenes.two_incline", "TwoInclineOptions"),

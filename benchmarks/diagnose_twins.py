@@ -1,0 +1,111 @@
+"""Twin experiments of `gingercal diagnose`: does the diagnosis find an effect it was not told about?
+
+For each case a synthetic bench is made from samples/diagnose/twin.toml with an effect switched on at a
+hidden strength (or none: null twins over several seeds; or a mechanism outside the library), then the
+diagnosis runs blind with the baseline model. All cases share one run cache: the baseline, sensitivity and
+candidate simulations are the same for every twin of the template (only the bench data differ), so they run
+once. Prints one row per case: the largest standardised baseline gap (gap / SE of the measured mean), the
+verdict, where the withheld effect ranked, its strength estimate and 95 % CI, and the held-out gap reduction
+(simulated at the fitted point).
+
+    .venv/bin/python benchmarks/diagnose_twins.py --out results/twins [--cases speed_restitution,none:0,...]
+        [--levels 4] [--workers 2]
+
+Acceptance of issue 8: six effects ranked first in >= 5, held-out gap -70 % or more, strength inside the CI;
+null twins "no significant gap" in >= 4 of 5 seeds; the out-of-library twin not confidently misattributed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gingercal.diagnose.run import DiagnoseOptions, diagnose  # noqa: E402
+from gingercal.diagnose.twin import make_twin  # noqa: E402
+
+#: effect -> hidden strength (each chosen to give a standardised baseline gap of at least 3 on some test)
+STRENGTHS = {
+    "population": 0.30,
+    "resolution": 60.0,
+    "speed_restitution": 0.20,
+    "rolling_model": 0.30,
+    "anisotropic_friction": 1.6,
+    "cohesion": 2.0e4,
+}
+DEFAULT_CASES = [*STRENGTHS, "none:0", "none:1", "none:2", "none:3", "none:4", "rolling_convention"]
+
+
+def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOptions, workers) -> dict:
+    name, _, seed = case.partition(":")
+    seed = int(seed or 11)
+    strength = STRENGTHS.get(name)
+    folder = out / case.replace(":", "_seed")
+    t0 = time.perf_counter()
+    tw = make_twin(template, folder, name, strength, seed=seed, cache=cache, workers=workers)
+    t1 = time.perf_counter()
+    d = diagnose(tw["study"], folder / "diagnosis", opts, cache=cache, workers=workers)
+    t2 = time.perf_counter()
+    doc = d.doc
+    zmax = max(abs(r["z_measured"]) for r in doc["gap_budget"] if r["kind"] == "mean")
+    ranks = [r["effect"] for r in doc["ranking"]]
+    row = {"case": case, "effect": name, "strength": strength, "max_z_measured": zmax,
+           "verdict": doc["verdict"]["kind"], "top": ranks[0] if ranks else None, "rank": None,
+           "estimate": None, "ci95": None, "inside": None, "reduction_pred": None, "reduction_sim": None,
+           "p_best": None, "twin_s": t1 - t0, "diagnose_s": t2 - t1,
+           "simulations": doc["cost"]["simulations_run"], "reused": doc["cost"]["simulations_reused"]}
+    if name in ranks:
+        r = doc["ranking"][ranks.index(name)]
+        row.update(rank=ranks.index(name) + 1, estimate=r["estimate"], ci95=r["ci95"],
+                   inside=bool(r["ci95"][0] <= strength <= r["ci95"][1]), reduction_pred=r["holdout_gap_reduction"],
+                   p_best=r["p_best"])
+        v = doc["verification"].get(name)
+        if v is not None:
+            row["reduction_sim"] = v["holdout_gap_reduction"]
+    return row
+
+
+def fmt(x, d=3):
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return "nan" if not math.isfinite(x) else f"{x:.{d}g}"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(fmt(v, d) for v in x) + "]"
+    return str(x)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "twins")
+    ap.add_argument("--template", type=Path, default=ROOT / "samples" / "diagnose" / "twin.toml")
+    ap.add_argument("--cases", default=",".join(DEFAULT_CASES))
+    ap.add_argument("--levels", type=int, default=4)
+    ap.add_argument("--bootstrap", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=None)
+    a = ap.parse_args()
+    cache = a.out / "cache"
+    opts = DiagnoseOptions(levels=a.levels, bootstrap=a.bootstrap, verify=2, extra_tests=False)
+    rows = []
+    for case in a.cases.split(","):
+        row = run_case(case.strip(), a.out, cache, a.template, opts, a.workers)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    cols = ["case", "strength", "max_z_measured", "verdict", "top", "rank", "estimate", "ci95", "inside",
+            "reduction_pred", "reduction_sim", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
+    print()
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
+    for r in rows:
+        print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    (a.out / "twins.json").write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,253 @@
+"""The effect library: named model extensions that a calibrated DEM model of seed ginger leaves out.
+
+Each effect has one parameter with bounds, a value at which it is off (the baseline model), a
+physical story, and an ``apply`` that switches it on in a run's :class:`RunContext` (the pieces, the
+material table, the engine settings and the scene options of one simulation).  Effects that need an
+engine capability this engine lacks say so (:class:`EffectUnavailable`) instead of running wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from gingercal.dem.contact_params import MaterialTable, PairSpec
+from gingercal.dem.settings import EngineSettings
+from gingercal.dem.state import ClumpTemplate
+from gingercal.errors import InputError
+from gingercal.scenes.base import PARTICLE, Piece, SceneMaterials
+
+
+class EffectUnavailable(InputError):
+    """The effect cannot be switched on with these inputs or this engine (the message says why)."""
+
+
+@dataclass
+class RunContext:
+    """Everything one simulation of one observation is made of; effects modify it in place.
+
+    Attributes
+    ----------
+    scene : str
+    options : dict
+        Scene options.
+    pieces : list of Piece
+        Repeat i uses piece i mod len(pieces) (all of them at once in a pile scene).
+    mats : SceneMaterials
+    engine : EngineSettings
+    repeats, seed : int
+    mesh : Path or None
+        The scan of the template piece (resolution effect).
+    mesh_units : str
+    cache : Path
+        Folder for derived inputs (re-filled clumps).
+    reference_speed : float, m/s
+    """
+
+    scene: str
+    options: dict
+    pieces: list
+    mats: SceneMaterials
+    engine: EngineSettings
+    repeats: int
+    seed: int
+    mesh: Path | None
+    mesh_units: str
+    cache: Path
+    reference_speed: float
+    particle_density: float
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One model extension.
+
+    Attributes
+    ----------
+    name, title : str
+    parameter, unit : str
+        Its parameter and the parameter's unit.
+    lower, upper : float
+        Bounds of the parameter.
+    off : float or None
+        The value at which the extended model is the baseline (None: the baseline is a different model,
+        e.g. another rolling law, and no value of the parameter reproduces it).
+    transform : {"linear", "log"}
+        The scale on which the response surface in the parameter is fitted.
+    integer : bool
+        The parameter is a count (rounded before use).
+    story : str
+        The physics: why this could make simulation and bench disagree, and where it shows.
+    apply : callable(RunContext, float)
+    scenes : tuple of str or None
+        The scenes the effect acts on (None: all).
+    """
+
+    name: str
+    title: str
+    parameter: str
+    unit: str
+    lower: float
+    upper: float
+    off: float | None
+    transform: str
+    integer: bool
+    story: str
+    apply: Callable[[RunContext, float], None]
+    scenes: tuple | None = None
+
+    def levels(self, k: int) -> np.ndarray:
+        """``k`` parameter values spread over the bounds on the fitting scale (the off value, if any, among them)."""
+        lo, hi = self.to_fit(self.lower), self.to_fit(self.upper)
+        u = np.linspace(lo, hi, k)
+        if self.off is not None:
+            u[int(np.argmin(np.abs(u - self.to_fit(self.off))))] = self.to_fit(self.off)
+        v = self.from_fit(u)
+        if self.integer:
+            v = np.unique(np.round(v))
+        return v
+
+    def to_fit(self, v):
+        v = np.asarray(v, dtype=np.float64)
+        return np.log(v) if self.transform == "log" else v
+
+    def from_fit(self, u):
+        u = np.asarray(u, dtype=np.float64)
+        return np.exp(u) if self.transform == "log" else u
+
+    def describe(self) -> dict:
+        return {"name": self.name, "title": self.title, "parameter": self.parameter, "unit": self.unit,
+                "bounds": [self.lower, self.upper], "off": self.off, "fit_scale": self.transform, "story": self.story}
+
+
+def _engine_field(ctx: RunContext, field: str, value, effect: str) -> None:
+    names = {f.name for f in dataclasses.fields(EngineSettings)}
+    if field not in names:
+        raise EffectUnavailable(f"effect {effect}: this engine has no setting {field!r} (the engine extension is not "
+                                "built yet)")
+    ctx.engine = dataclasses.replace(ctx.engine, **{field: value})
+
+
+def scaled_piece(p: Piece, s: float) -> Piece:
+    """``p`` scaled by the length factor ``s`` (same density: mass s³, inertia s⁵)."""
+    t = p.template
+    return Piece(ClumpTemplate(t.centres * s, t.radii * s, t.mass * s ** 3, t.inertia * s ** 5), f"{p.name}*{s:.3f}",
+                 p.dimensions * s)
+
+
+def _population(ctx: RunContext, sigma: float) -> None:
+    if sigma <= 0:
+        return
+    if ctx.scene == "repose":
+        ctx.options = dict(ctx.options, scale_spread=float(min(sigma, 0.49)))
+        return
+    # the size factor of repeat i is fixed by (seed, i): every model point sees the same pieces (common random numbers)
+    z = np.random.default_rng([int(ctx.seed), 7919]).standard_normal(ctx.repeats)
+    base = ctx.pieces
+    ctx.pieces = [scaled_piece(base[i % len(base)], float(math.exp(sigma * z[i] - 0.5 * sigma ** 2)))
+                  for i in range(ctx.repeats)]
+
+
+def refilled_piece(mesh: Path, units: str, n: int, density: float, cache: Path) -> Piece:
+    """The scan re-filled with ``n`` spheres (adaptive fill, seed 0), cached by mesh hash and count."""
+    from gingercal.io.clump import read_clump, write_clump
+    from gingercal.scenes.base import piece_from_clump
+
+    h = hashlib.sha256(Path(mesh).read_bytes()).hexdigest()[:12]
+    path = Path(cache) / "clumps" / f"{h}_{units}_{n}_{density:.6g}.clump.json"
+    if path.exists():
+        return piece_from_clump(read_clump(path))
+    from gingercal.shape.fill import FillOptions, fill_mesh
+
+    clump = fill_mesh(mesh, density, FillOptions(max_spheres=int(n)), units=units).clump
+    write_clump(path, clump)
+    return piece_from_clump(clump)
+
+
+def _resolution(ctx: RunContext, n: float) -> None:
+    if ctx.mesh is None:
+        raise EffectUnavailable("effect resolution: the study names no scan mesh (add mesh = \"piece.stl\") to re-fill")
+    ctx.pieces = [refilled_piece(ctx.mesh, ctx.mesh_units, int(round(n)), ctx.particle_density, ctx.cache)]
+
+
+def _speed_restitution(ctx: RunContext, alpha: float) -> None:
+    if alpha == 0:
+        return
+    _engine_field(ctx, "restitution_speed_exponent", float(alpha), "speed_restitution")
+    _engine_field(ctx, "restitution_reference_speed", float(ctx.reference_speed), "speed_restitution")
+
+
+def _rolling_model(ctx: RunContext, eta: float) -> None:
+    ctx.engine = dataclasses.replace(ctx.engine, rolling_model="epsd", epsd_damping=float(eta))
+
+
+def _anisotropy(ctx: RunContext, kappa: float) -> None:
+    if kappa == 1.0:
+        return
+    _engine_field(ctx, "friction_anisotropy", float(kappa), "anisotropic_friction")
+
+
+def _cohesion(ctx: RunContext, k: float) -> None:
+    if k == 0:
+        return
+    if "cohesion" not in {f.name for f in dataclasses.fields(PairSpec)}:
+        raise EffectUnavailable("effect cohesion: this engine's contact pairs have no cohesion (the engine extension "
+                                "is not built yet)")
+    t = ctx.mats.table
+    pairs = {key: (dataclasses.replace(p, cohesion=float(k)) if PARTICLE in key else p) for key, p in t.pairs.items()}
+    ctx.mats = dataclasses.replace(ctx.mats, table=MaterialTable(t.solids, pairs))
+
+
+def _lift_speed(ctx: RunContext, v: float) -> None:
+    if ctx.scene == "repose":
+        ctx.options = dict(ctx.options, lift_speed=float(v))
+
+
+LIBRARY: dict[str, Effect] = {e.name: e for e in [
+    Effect("population", "Shape and size population instead of one template", "size_sd", "1 (log-normal SD of the "
+           "length scale)", 0.0, 0.30, 0.0, "linear", False,
+           "Real pieces differ in size (and shape); one template has none of the bench's piece-to-piece spread, so the "
+           "simulated spread of every test is too narrow and size-dependent observables are biased.", _population),
+    Effect("resolution", "Clump resolution / surface bumpiness", "spheres", "spheres per clump", 8.0, 80.0, None,
+           "log", True,
+           "A coarse clump is bumpy: the dimples between spheres act as extra rolling and sliding resistance, so a "
+           "coarse model rolls too short and tilts too steep; a finer fill of the scan removes it.", _resolution),
+    Effect("speed_restitution", "Impact-speed-dependent restitution", "alpha", "1 (e ~ v^-alpha)", 0.0, 0.35, 0.0,
+           "linear", False,
+           "Plant tissue dissipates more at harder impacts (viscoplastic damage): e falls with impact speed, while "
+           "the constant-e model gives the same e from every height; drops from several heights tell.",
+           _speed_restitution),
+    Effect("rolling_model", "Rolling resistance: spring-dashpot instead of constant torque", "epsd_damping",
+           "fraction of critical", 0.05, 1.0, None, "linear", False,
+           "The constant-torque model resists rolling at any speed and makes rest piles jitter; the elastic-plastic "
+           "spring-dashpot (Ai et al. 2011) lets a piece rock back and damps it, changing roll distances and piles.",
+           _rolling_model),
+    Effect("anisotropic_friction", "Anisotropic friction along and across the piece", "kappa",
+           "mu_across / mu_along", 0.5, 2.0, 1.0, "log", False,
+           "The skin of a rhizome has ridges and scale leaves across its long axis: it slides more easily along "
+           "than across, so a tilt with the long axis downhill and one across it disagree.", _anisotropy),
+    Effect("cohesion", "Moisture adhesion (linear cohesion)", "cohesion", "Pa (cohesion energy density)", 0.0,
+           4.0e4, 0.0, "linear", False,
+           "Freshly cut, moist ginger sticks a little to steel and to itself: contacts carry an attractive force "
+           "proportional to their area, raising sliding angles and piles and killing slow rebounds.", _cohesion),
+    Effect("lift_speed", "Cylinder lift speed and wall friction", "lift_speed", "m/s", 0.05, 1.0, 1.0, "log", False,
+           "A fast lift drags the pile's flanks up the wall and lets it spread dynamically; the bench's lift speed "
+           "and the cylinder wall's friction shape the angle of repose (acts on repose scenes only).", _lift_speed,
+           ("repose",)),
+]}
+
+
+def get_effect(name: str) -> Effect:
+    try:
+        return LIBRARY[name]
+    except KeyError:
+        raise InputError(f"unknown effect {name!r}; the library has {', '.join(LIBRARY)}") from None
+
+
+__all__ = ["LIBRARY", "Effect", "EffectUnavailable", "RunContext", "get_effect", "refilled_piece", "scaled_piece"]

@@ -1,0 +1,607 @@
+"""``gingercal diagnose run``: the gap budget, the effect ranking, and how far the gap shrinks.
+
+The steps (docs/diagnose.md):
+
+1. **Baseline**: every observation simulated at the calibrated model; the gap budget per observation
+   (measured and simulated means with their errors, the gap, standardised gaps, its share), with the
+   simulation and measurement noise separated and the distributions compared quantile by quantile.
+2. **Sensitivities** of every statistic to the re-fitted calibrated parameters (finite differences,
+   common random numbers).
+3. **Candidates**: each effect of the library simulated at a few levels of its parameter; a response
+   surface per statistic; re-fit (parameter and calibrated ones) on the calibration observations;
+   prediction of the held-out ones; a score (held-out and penalised calibration χ² improvement); a
+   parametric bootstrap of the whole ranking.
+4. **Verification**: the leading candidates simulated at their fitted points: the gap after, in the
+   observable's units, and the surrogate error (response surface vs simulation at the same point).
+5. **The discriminating test**: candidate extra tests simulated under the two leading explanations;
+   the one a 30-repeat bench test would separate best.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from gingercal.diagnose import analysis as A
+from gingercal.diagnose.effects import LIBRARY, EffectUnavailable, get_effect
+from gingercal.diagnose.model import (
+    PROPERTY_BOUNDS, Evaluator, ModelSpec, Point, build_context, calibrated_theta, observation_key,
+)
+from gingercal.diagnose.study import Measured, Observation, Study, read_study
+from gingercal.errors import InputError
+
+FORMAT = "gingercal.diagnosis"
+FORMAT_VERSION = 1
+
+#: Relative finite-difference step of the sensitivities (and its floor, in the parameter's unit).
+FD_STEP = 0.05
+FD_FLOOR = 0.01
+#: Rounds of simulation at the leaders' fitted points: the first corrects the surrogate, the last verifies.
+REFINE_ROUNDS = 2
+#: Default effects examined (the whole library).
+DEFAULT_EFFECTS = tuple(LIBRARY)
+
+
+@dataclass(frozen=True)
+class DiagnoseOptions:
+    """Options of a diagnosis.
+
+    Attributes
+    ----------
+    effects : tuple of str
+        Library effects to examine.
+    levels : int
+        Simulated levels of each effect's parameter (>= 3).
+    budget : int or None
+        Most scene simulations (repeats) to run; None: as many as the plan needs.
+    verify : int
+        Leading candidates simulated at their fitted points.
+    extra_tests : bool
+        Look for the discriminating extra test.
+    alpha : float
+        Significance level of the gap and fit tests.
+    bootstrap : int
+        Parametric bootstrap draws of the ranking.
+    seed : int
+        Seed of the bootstraps (the simulations use the study's seed).
+    """
+
+    effects: tuple = DEFAULT_EFFECTS
+    levels: int = 4
+    budget: int | None = None
+    verify: int = 2
+    extra_tests: bool = True
+    alpha: float = 0.05
+    bootstrap: int = 200
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for e in self.effects:
+            get_effect(e)
+        if not (isinstance(self.levels, int) and self.levels >= 3):
+            raise InputError(f"diagnose: levels must be an integer >= 3, found {self.levels!r}")
+        if self.budget is not None and not (isinstance(self.budget, int) and self.budget > 0):
+            raise InputError(f"diagnose: --budget must be a positive number of simulations, found {self.budget!r}")
+        if not (0 < self.alpha < 0.5):
+            raise InputError(f"diagnose: alpha must be in (0, 0.5), found {self.alpha}")
+        if self.verify < 0 or self.bootstrap < 20:
+            raise InputError("diagnose: verify must be >= 0 and bootstrap >= 20")
+
+
+@dataclass
+class Plan:
+    """What the budget buys: effects examined, levels each, verification and extra-test simulations."""
+
+    effects: list
+    levels: int
+    verify: int
+    extra_tests: bool
+    per_point: int
+    needed: int
+    dropped: list = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def extra_test_menu(study: Study) -> list[Observation]:
+    """Tests the study does not have that could tell explanations apart (same scenes, other conditions)."""
+    from gingercal.scenes.base import options_from_mapping
+    from gingercal.scenes.runner import get_scene
+
+    def norm(scene: str, opts: dict) -> tuple:
+        return scene, tuple(sorted(dataclasses.asdict(options_from_mapping(get_scene(scene)[1], opts, scene)).items()))
+
+    have = {norm(o.scene, o.options) for o in study.observations}
+    proto = {o.scene: o for o in study.observations}
+    menu: list[tuple[str, str, dict]] = []
+    if "drop" in proto:
+        for h in (0.1, 0.8, 1.2):
+            menu.append(("drop", f"drop from {h * 1000:.0f} mm", {"drop_height": h}))
+    if "tilt" in proto:
+        menu.append(("tilt", "tilt, long axis across the slope", {"long_axis": "across"}))
+        menu.append(("tilt", "tilt, long axis downhill", {"long_axis": "downhill"}))
+    if "roll" in proto:
+        menu.append(("roll", "roll on a 30 deg incline", {"incline_deg": 30.0}))
+        menu.append(("roll", "roll, long axis downhill", {"long_axis": "downhill"}))
+    if "repose" in proto:
+        menu.append(("repose", "pile lifted at 0.1 m/s", {"lift_speed": 0.1}))
+    out = []
+    for scene, title, opts in menu:
+        base = proto[scene]
+        options = dict(base.options, **opts)
+        if norm(scene, options) in have:
+            continue
+        out.append(Observation(f"extra: {title}", scene, base.observable, "holdout", options, base.measured,
+                               True, title))
+    return out
+
+
+def make_plan(study: Study, options: DiagnoseOptions, available: Sequence[str], n_menu: int) -> Plan:
+    """The simulations each part costs; parts dropped (in a stated order) until the budget holds."""
+    per_point = len(study.observations) * study.repeats
+    P = len(study.refit)
+
+    def needed(effects, levels, verify, extra):
+        # the off level of an effect that has one is the baseline (simulated once)
+        lv = sum(levels - (1 if LIBRARY[e].off is not None else 0) for e in effects)
+        ver = REFINE_ROUNDS * (verify + 1) if verify else 0  # the leaders and the re-fitted baseline, each round
+        return per_point * (1 + P + lv + ver) + (2 * n_menu * study.repeats if extra else 0)
+
+    effects, levels, verify, extra = list(available), options.levels, options.verify, options.extra_tests and n_menu > 0
+    dropped: list[str] = []
+    if options.budget is not None:
+        steps = []
+        while needed(effects, levels, verify, extra) > options.budget:
+            if extra:
+                extra = False
+                steps.append("extra tests")
+            elif verify > 1:
+                verify -= 1
+                steps.append("a verification")
+            elif levels > 3:
+                levels -= 1
+                steps.append(f"levels to {levels}")
+            elif verify > 0:
+                verify = 0
+                steps.append("verification")
+            elif effects:
+                dropped.append(effects.pop())
+            else:
+                raise InputError(f"diagnose: a budget of {options.budget} simulations does not even buy the baseline "
+                                 f"and sensitivities ({per_point * (1 + P)}); raise --budget")
+        dropped = steps + [f"effect {e}" for e in dropped]
+    return Plan(effects, levels, verify, extra, per_point, needed(effects, levels, verify, extra), dropped)
+
+
+def _measured_stats(o: Observation, rng: np.random.Generator) -> dict[str, float]:
+    m = o.measured
+    return A.repeat_stats(m.values, rng) if m.values is not None else A.summary_stats(m.mean, m.sd, m.n)
+
+
+def _stat_defs(study: Study) -> list[A.StatDef]:
+    from gingercal.scenes.runner import get_scene
+
+    defs = []
+    for o in study.observations:
+        unit = get_scene(o.scene)[0].OBSERVABLES[o.observable][0]
+        defs.append(A.StatDef(o.name, "mean", o.role, unit))
+        if o.compares_spread:
+            defs.append(A.StatDef(o.name, "sd", o.role, unit))
+    return defs
+
+
+def _sim_vectors(defs, values_by_obs: dict[str, np.ndarray], rng, noise: dict[str, float]) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Simulated statistics; the spread of an observation with stated measurement noise is that of the simulation
+    plus the noise (sqrt(SD² + noise²)), what the bench would have seen of it."""
+    per = {}
+    for name, v in values_by_obs.items():
+        st = A.repeat_stats(v, rng)
+        e = noise.get(name, 0.0)
+        if e > 0 and math.isfinite(st["sd"]):
+            tot = math.sqrt(st["sd"] ** 2 + e ** 2)
+            st = dict(st, sd=tot, se_sd=st["se_sd"] * st["sd"] / tot)
+        per[name] = st
+    y, se = A.stat_vector(defs, per)
+    return y, se, per
+
+
+def _check_effect(spec: ModelSpec, study: Study, effect: str) -> str | None:
+    """None when the effect can be switched on for every observation, else the reason it cannot."""
+    e = LIBRARY[effect]
+    if e.scenes is not None and not any(o.scene in e.scenes for o in study.observations):
+        return f"effect {effect} acts on {', '.join(e.scenes)} scenes only, and the study has none"
+    probe = e.upper if e.off is None or e.upper != e.off else e.lower
+    if effect == "resolution":  # re-filling is the run's work; only the inputs are checked here
+        return None if study.mesh is not None else "the study names no scan mesh (mesh = ...) to re-fill"
+    try:
+        for o in study.observations:
+            build_context(spec, observation_key(o), Point("probe", effect, float(probe)), 1, 0)
+    except EffectUnavailable as exc:
+        return str(exc)
+    return None
+
+
+@dataclass
+class Diagnosis:
+    """The result of ``diagnose`` (format ``gingercal.diagnosis``, see docs/formats.md)."""
+
+    doc: dict
+    out: Path | None = None
+
+    @property
+    def verdict(self) -> dict:
+        return self.doc["verdict"]
+
+
+def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = None,
+             options: DiagnoseOptions = DiagnoseOptions(), cache: str | os.PathLike | None = None,
+             scheduler: str | None = None, cluster: str | None = None, workers: int | None = None,
+             progress: Callable[[dict], None] | None = None) -> Diagnosis:
+    """Diagnose the sim-to-real gap of ``study``; with ``out``, write result.json, report.md and gap.png there.
+
+    Parameters
+    ----------
+    study : Study or path of a study file
+    out : path or None
+    options : DiagnoseOptions
+    cache : path or None
+        Run cache shared between diagnoses (default ``out/runs``); identical runs are never repeated.
+    scheduler, cluster, workers
+        The batch runner's executor (``gingercal optimise run``'s options).
+    progress : callable(dict) or None
+        ``{"stage", "done", "total"}`` as the runs finish.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(study, Study):
+        study = read_study(study)
+    out_path = Path(out) if out is not None else None
+    if cache is None:
+        if out_path is None:
+            raise InputError("diagnose: give an output folder or a run cache folder")
+        cache = out_path / "runs"
+    cache = Path(cache)
+    spec = ModelSpec.of(study, cache)
+    theta = calibrated_theta(study)
+    names = list(theta)
+    theta0 = np.array([theta[n] for n in names])
+    rng = np.random.default_rng([options.seed, 1])
+    defs = _stat_defs(study)
+    S = len(defs)
+    cal = np.array([d.role == "calibration" for d in defs])
+    measured = {o.name: _measured_stats(o, rng) for o in study.observations}
+    noise = {o.name: o.measured.noise_sd for o in study.observations}
+    y, sig = A.stat_vector(defs, measured)
+
+    available, unavailable = [], {}
+    for e in options.effects:
+        why = _check_effect(spec, study, e)
+        if why is None:
+            available.append(e)
+        else:
+            unavailable[e] = why
+    menu = extra_test_menu(study) if options.extra_tests else []
+    plan = make_plan(study, options, available, len(menu))
+
+    stage = {"name": "", "done": 0, "total": 0}
+
+    def batch_progress(folder: str, status: str, done: int, total: int) -> None:
+        if progress is not None:
+            progress({"stage": stage["name"], "status": status, "done": done, "total": total, "run": folder})
+
+    ev = Evaluator(spec, study.observations, study.repeats, study.seed, cache, scheduler, cluster, workers,
+                   batch_progress)
+    th0 = tuple(sorted(theta.items()))
+
+    def point(label: str, effect: str | None = None, value: float | None = None, dth: np.ndarray | None = None) -> Point:
+        if dth is None:
+            return Point(label, effect, value, th0)
+        return Point(label, effect, value, tuple(sorted((n, float(theta[n] + d)) for n, d in zip(names, dth))))
+
+    # 1-2: baseline and sensitivities
+    stage["name"] = "baseline and sensitivities"
+    steps = np.maximum(FD_STEP * np.abs(theta0), FD_FLOOR)
+    pts = [point("baseline")]
+    for j, n in enumerate(names):
+        d = np.zeros(len(names))
+        d[j] = steps[j]
+        pts.append(point(f"d_{n}", dth=d))
+    res = ev.run(pts)
+    obs_names = [o.name for o in study.observations]
+    y0, se0, base_per = _sim_vectors(defs, {o: res[("baseline", o)] for o in obs_names}, rng, noise)
+    J = np.zeros((S, len(names)))
+    se_J = np.zeros((S, len(names)))
+    for j, n in enumerate(names):
+        yj, sej, _ = _sim_vectors(defs, {o: res[(f"d_{n}", o)] for o in obs_names}, rng, noise)
+        J[:, j] = (yj - y0) / steps[j]
+        se_J[:, j] = np.sqrt(sej ** 2 + se0 ** 2) / steps[j]
+    lo = np.array([PROPERTY_BOUNDS[n.split(".")[1]][0] for n in names]) - theta0
+    hi = np.array([PROPERTY_BOUNDS[n.split(".")[1]][1] for n in names]) - theta0
+    tau = np.maximum(study.refit_prior * np.abs(theta0), 1e-3)
+    lin = A.Linearisation(y0, se0, np.nan_to_num(J), np.nan_to_num(se_J), theta0, tau, lo, hi)
+    base_fit = A.fit_candidate("baseline", y, sig, cal, lin, None)
+
+    # 3: candidates
+    levels: dict[str, tuple] = {}
+    effect_info: dict[str, dict] = {}
+    for e in plan.effects:
+        eff = LIBRARY[e]
+        stage["name"] = f"effect {e}"
+        vals = eff.levels(plan.levels)
+        pts = [point(f"{e}={v:.6g}", e, float(v)) for v in vals if eff.off is None or v != eff.off]
+        r = ev.run(pts)
+        Ys, SEs = [], []
+        for v in vals:
+            if eff.off is not None and v == eff.off:
+                Ys.append(y0)
+                SEs.append(se0)
+            else:
+                yv, sev, _ = _sim_vectors(defs, {o: r[(f"{e}={v:.6g}", o)] for o in obs_names}, rng, noise)
+                Ys.append(yv)
+                SEs.append(sev)
+        levels[e] = (eff.to_fit(vals), np.array(Ys), np.array(SEs))
+        effect_info[e] = {"levels": [float(v) for v in vals]}
+    surfaces = {e: A.Surface.fit(*levels[e]) for e in levels}
+    fits = {e: A.fit_candidate(e, y, sig, cal, lin, surfaces[e], n_params=1) for e in levels}
+    first = sorted(fits, key=lambda e: -A.score(fits[e], base_fit))
+
+    # 4: the leaders (and the re-fitted baseline) simulated at their fitted points; the error the simulation
+    # shows there corrects the surrogate and the fit is repeated (a Newton step); the last round is the
+    # verification the "how far" figures come from
+    lead = first[: plan.verify]
+    lin_b = lin
+    verified: dict[str, dict] = {}
+    stage["name"] = "verification"
+    for rnd in range(REFINE_ROUNDS if lead else 0):
+        vpts = {e: point(f"fit{rnd}_{e}", e, float(LIBRARY[e].from_fit(fits[e].u)), fits[e].dtheta) for e in lead}
+        vpts["baseline_refit"] = point(f"fit{rnd}_baseline", dth=base_fit.dtheta)
+        r = ev.run(list(vpts.values()))
+        for e, p in vpts.items():
+            yv, sev, per = _sim_vectors(defs, {o: r[(p.label, o)] for o in obs_names}, rng, noise)
+            f = base_fit if e == "baseline_refit" else fits[e]
+            err = yv - f.pred
+            floor = 1e-9 * np.maximum(np.abs(y), 1e-12)
+            zs = err / np.sqrt(sev ** 2 + f.pred_se ** 2 + floor ** 2)
+            z_after = (y - yv) / np.sqrt(sig ** 2 + sev ** 2)
+            verified[e] = {"point": p.to_json(), "stats": yv, "se": sev, "per_obs": per, "surrogate_z": zs,
+                           "z_after": z_after, "values": {o: r[(p.label, o)] for o in obs_names}, "round": rnd + 1}
+            if rnd == REFINE_ROUNDS - 1:
+                continue
+            ok = np.isfinite(err)
+            if e == "baseline_refit":
+                lin_b = dataclasses.replace(lin_b, y0=np.where(ok, lin_b.y0 + err, lin_b.y0),
+                                            se0=np.where(ok, sev, lin_b.se0))
+            else:
+                surfaces[e] = surfaces[e].corrected(np.where(ok, err, 0.0), np.where(ok, sev, 0.0))
+        if rnd < REFINE_ROUNDS - 1:
+            base_fit = A.fit_candidate("baseline", y, sig, cal, lin_b, None)
+            for e in lead:
+                fits[e] = A.fit_candidate(e, y, sig, cal, lin, surfaces[e], n_params=1)
+    scores = {e: A.score(f, base_fit) for e, f in fits.items()}
+    order = sorted(scores, key=lambda e: -scores[e])
+    boot_levels = {}
+    for e, (u, Y, SE) in levels.items():
+        sf = surfaces[e]
+        boot_levels[e] = (u, Y + (sf.offset if sf.offset is not None else 0.0), SE)
+    boot = A.bootstrap_ranking(y, sig, cal, lin_b, boot_levels, {e: 1 for e in levels},
+                               np.random.default_rng([options.seed, 2]), b=options.bootstrap) if levels else None
+    p_best = boot.p_best() if boot else {}
+
+    # verdict
+    n_cal = int(cal.sum())
+    p_eff = min(len(names), n_cal)
+    dof = S - p_eff
+    p_gap = A.chi2_p(base_fit.chi2_all, dof)
+    significant = p_gap < options.alpha
+    hold = ~cal
+    ranking = []
+    for e in order:
+        f = fits[e]
+        i = boot.names.index(e) if boot else 0
+        ci = boot.interval(i) if boot else (math.nan, math.nan)
+        p_pos = float(np.mean(boot.scores[:, i] > 0)) if boot else math.nan
+        red = 1.0 - math.sqrt(f.chi2_hold / base_fit.chi2_hold) if base_fit.chi2_hold > 0 and hold.any() else math.nan
+        eff = LIBRARY[e]
+        ranking.append({
+            "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
+            "p_score_positive": p_pos, "parameter": eff.parameter, "unit": eff.unit,
+            "estimate": float(eff.from_fit(f.u)), "ci95": [float(eff.from_fit(f.u_ci[0])), float(eff.from_fit(f.u_ci[1]))],
+            "ci_at_bound": f.u_at_bound, "refit": {n: float(theta[n] + d) for n, d in zip(names, f.dtheta)},
+            "chi2_calibration": f.chi2_cal, "chi2_holdout": f.chi2_hold, "chi2_all": f.chi2_all,
+            "p_fit": A.chi2_p(f.chi2_all, dof - 1), "holdout_gap_reduction": red,
+            "refined_by_simulation": e in lead, **effect_info[e]})
+    verdict = _verdict(significant, p_gap, ranking, options.alpha, hold.any())
+
+    # 5: the discriminating test
+    discrimination = []
+    if plan.extra_tests and menu:
+        stage["name"] = "extra tests"
+        pair = [r["effect"] for r in ranking[:2]] if len(ranking) >= 2 else [r["effect"] for r in ranking] + ["baseline"]
+        if len(pair) == 2 and significant:
+            discrimination = _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, names, ev, rng)
+
+    # gap budget (baseline at the calibrated point, no re-fit)
+    budget_rows = _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured, base_per, res, rng)
+    doc = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "study": study.title,
+        "verdict": verdict, "gap_budget": budget_rows,
+        "baseline": {"chi2_all": base_fit.chi2_all, "chi2_calibration": base_fit.chi2_cal,
+                     "chi2_holdout": base_fit.chi2_hold, "dof": dof, "p": p_gap,
+                     "refit": {n: float(theta[n] + d) for n, d in zip(names, base_fit.dtheta)}},
+        "ranking": ranking,
+        "verification": {e: {"point": v["point"], "surrogate_error_max_abs_z": float(np.nanmax(np.abs(v["surrogate_z"]))),
+                             "holdout_gap_reduction": _simulated_reduction(v, verified.get("baseline_refit"), hold),
+                             "after": _after_rows(defs, y, v)} for e, v in verified.items()},
+        "discriminating_tests": discrimination,
+        "unavailable_effects": unavailable,
+        "statistics": [dataclasses.asdict(d) for d in defs],
+        "calibrated": theta, "sensitivities": {"names": names, "step": steps.tolist(), "J": J.tolist()},
+        "plan": plan.to_json(),
+        "cost": {"simulations_run": ev.simulations, "simulations_reused": ev.reused,
+                 "batch_wall_seconds": ev.wall_s, "wall_seconds": time.perf_counter() - t_start},
+        "options": dataclasses.asdict(options),
+        "can_conclude": _conclusions(study, defs, cal, names, significant, ranking, verdict),
+        "library": [LIBRARY[e].describe() for e in options.effects],
+    }
+    far = [f"{r['statistic']} ({r['gap_pct']:+.0f} %)" for r in budget_rows
+           if r["kind"] == "mean" and math.isfinite(r["gap_pct"]) and abs(r["gap_pct"]) > 30]
+    if far:
+        doc["can_conclude"].append(
+            f"The calibrated model misses {', '.join(far)}: a calibration problem before it is a model-form one "
+            "(the re-fit is linear and held by its prior, it cannot close gaps this large). Calibrate the model "
+            "against these tests by simulation first (gingercal calibrate ... --inverse) and diagnose the "
+            "re-calibrated model; until then the ranking says which effect helps most, not which one is missing.")
+    bad = [e for e, v in doc["verification"].items() if v["surrogate_error_max_abs_z"] > 3]
+    if bad:
+        doc["can_conclude"].append(
+            f"The response surfaces and the linear re-fit disagree with the simulation at the fitted point of "
+            f"{', '.join(bad)} by more than 3 standard errors: the re-fit moved beyond where its linearisation "
+            "holds. Re-calibrate the model first (gingercal calibrate --inverse) so that the baseline gap is small, "
+            "then diagnose again; until then read the simulated 'how far' figures, not the predicted ones.")
+    diag = Diagnosis(doc, out_path)
+    if out_path is not None:
+        from gingercal.diagnose.report import write_outputs
+
+        write_outputs(diag, study, options, levels, fits, base_fit, defs, y, sig)
+    return diag
+
+
+def _verdict(significant: bool, p_gap: float, ranking: list, alpha: float, has_holdout: bool) -> dict:
+    if not significant:
+        return {"kind": "no_significant_gap", "p_gap": p_gap,
+                "text": f"No significant gap: the calibrated model is consistent with every observation (chi-square "
+                        f"p = {p_gap:.3g} >= {alpha}); no effect is needed."}
+    if not ranking:
+        return {"kind": "no_candidate", "p_gap": p_gap, "text": "A significant gap, and no effect could be examined."}
+    best = ranking[0]
+    explains = (best["p_fit"] >= alpha and best["p_score_positive"] >= 0.95 and
+                (not has_holdout or not math.isfinite(best["holdout_gap_reduction"]) or best["holdout_gap_reduction"] >= 0.5))
+    if not explains:
+        return {"kind": "no_candidate", "p_gap": p_gap, "best_tried": best["effect"],
+                "text": f"A significant gap (p = {p_gap:.3g}) that no candidate explains: the best, {best['effect']}, "
+                        f"leaves a fit p = {best['p_fit']:.3g} and a held-out gap reduction of "
+                        f"{_pct(best['holdout_gap_reduction'])}. The cause is outside the library."}
+    rivals = [r["effect"] for r in ranking[1:] if r["p_best"] >= 0.1 or
+              (math.isfinite(r["score_ci90"][1]) and r["score_ci90"][1] >= best["score_ci90"][0] and r["score"] > 0
+               and r["p_fit"] >= alpha)]
+    if best["p_best"] < 0.8 and rivals:
+        return {"kind": "ambiguous", "p_gap": p_gap, "candidates": [best["effect"]] + rivals,
+                "text": f"A significant gap (p = {p_gap:.3g}); {best['effect']} and {', '.join(rivals)} explain it "
+                        f"about equally well (P(best) {best['p_best']:.2f}): these data cannot tell them apart."}
+    return {"kind": "explained", "p_gap": p_gap, "effect": best["effect"], "estimate": best["estimate"],
+            "ci95": best["ci95"],
+            "text": f"A significant gap (p = {p_gap:.3g}), explained by {best['effect']} ({best['title'].lower()}): "
+                    f"{best['parameter']} = {best['estimate']:.4g} (95 % CI {best['ci95'][0]:.4g} to "
+                    f"{best['ci95'][1]:.4g}), P(best) {best['p_best']:.2f}, held-out gap reduced by "
+                    f"{_pct(best['holdout_gap_reduction'])}."}
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f} %" if math.isfinite(x) else "n/a (no held-out observation)"
+
+
+def _simulated_reduction(v: dict, base: dict | None, hold: np.ndarray) -> float:
+    """1 - RMS of the held-out standardised gaps simulated at the candidate's fit over that of the re-fitted baseline."""
+    if base is None or not hold.any():
+        return math.nan
+    a = np.nansum(v["z_after"][hold] ** 2)
+    b = np.nansum(base["z_after"][hold] ** 2)
+    return float(1.0 - math.sqrt(a / b)) if b > 0 else math.nan
+
+
+def _after_rows(defs, y, v) -> list[dict]:
+    rows = []
+    for k, d in enumerate(defs):
+        rows.append({"statistic": d.label, "role": d.role, "measured": float(y[k]), "simulated": float(v["stats"][k]),
+                     "gap": float(v["stats"][k] - y[k]),
+                     "gap_pct": float(100 * (v["stats"][k] - y[k]) / abs(y[k])) if y[k] != 0 else math.nan,
+                     "z": float(-v["z_after"][k]), "surrogate_z": float(v["surrogate_z"][k])})
+    return rows
+
+
+def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured, base_per, res, rng) -> list[dict]:
+    rows = []
+    total = float(np.nansum([((y0[k] - y[k]) ** 2 / (sig[k] ** 2 + se0[k] ** 2)) for k in range(len(defs))]))
+    for k, d in enumerate(defs):
+        o = next(o for o in study.observations if o.name == d.obs)
+        gap = float(y0[k] - y[k])
+        comb = math.sqrt(sig[k] ** 2 + se0[k] ** 2)
+        row = {"statistic": d.label, "observation": d.obs, "kind": d.kind, "role": d.role, "unit": d.unit,
+               "scene": o.scene, "observable": o.observable,
+               "measured": float(y[k]), "measured_se": float(sig[k]),
+               "measured_ci95": [float(y[k] - 1.96 * sig[k]), float(y[k] + 1.96 * sig[k])],
+               "simulated": float(y0[k]), "simulated_se": float(se0[k]),
+               "simulated_ci95": [float(y0[k] - 1.96 * se0[k]), float(y0[k] + 1.96 * se0[k])],
+               "gap": gap, "gap_pct": float(100 * gap / abs(y[k])) if y[k] != 0 else math.nan,
+               "z": gap / comb if comb > 0 else math.inf, "z_measured": gap / sig[k] if sig[k] > 0 else math.inf,
+               "share": (gap ** 2 / comb ** 2) / total if total > 0 and comb > 0 else math.nan,
+               "noise": {"measurement_se": float(sig[k]), "simulation_se": float(se0[k])},
+               "after_refit_z": float(-base_fit.z[k])}
+        if "baseline_refit" in verified:
+            row["noise"]["surrogate_error_z"] = float(verified["baseline_refit"]["surrogate_z"][k])
+        if d.kind == "mean" and o.measured.values is not None:
+            row["distribution"] = A.localise(o.measured.values, res[("baseline", o.name)], rng)
+        rows.append(row)
+    return rows
+
+
+def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, names, ev, rng) -> list[dict]:
+    by = {r["effect"]: r for r in ranking}
+
+    def pt(e):
+        if e == "baseline":
+            return Point("disc_baseline", None, None, tuple(sorted((n, float(theta[n] + d))
+                                                                  for n, d in zip(names, base_fit.dtheta))))
+        r = by[e]
+        return Point(f"disc_{e}", e, r["estimate"], tuple(sorted(r["refit"].items())))
+
+    ev2 = Evaluator(spec, menu, study.repeats, study.seed, cache, **ev.batch_opts)
+    res = ev2.run([pt(pair[0]), pt(pair[1])])
+    ev.simulations += ev2.simulations
+    ev.reused += ev2.reused
+    rows = []
+    for o in menu:
+        a = A.repeat_stats(res[(pt(pair[0]).label, o.name)], rng)
+        b = A.repeat_stats(res[(pt(pair[1]).label, o.name)], rng)
+        sd = math.sqrt(0.5 * (np.nan_to_num(a["sd"]) ** 2 + np.nan_to_num(b["sd"]) ** 2))
+        se_bench = sd / math.sqrt(30)
+        den = math.sqrt(np.nan_to_num(a["se_mean"]) ** 2 + np.nan_to_num(b["se_mean"]) ** 2 + se_bench ** 2)
+        sep = abs(a["mean"] - b["mean"]) / den if den > 0 else math.nan
+        rows.append({"test": o.note, "scene": o.scene, "options": o.options, "observable": o.observable,
+                     pair[0]: a["mean"], pair[1]: b["mean"], "separation_z": sep})
+    rows.sort(key=lambda r: -(r["separation_z"] if math.isfinite(r["separation_z"]) else -1))
+    return rows
+
+
+def _conclusions(study, defs, cal, names, significant, ranking, verdict) -> list[str]:
+    out = []
+    n_cal = int(cal.sum())
+    n_hold = len(defs) - n_cal
+    if n_cal <= len(names):
+        out.append(f"Only {n_cal} calibration statistic(s) for {len(names)} re-fitted parameter(s): the re-fit is held "
+                   f"by its prior (SD {study.refit_prior:.0%} of each value); an effect's parameter cannot be fitted "
+                   "independently of the calibrated ones.")
+    if n_hold == 0:
+        out.append("No held-out observation: no prediction is tested; every score rests on the calibration fit "
+                   "alone. Add a test at other conditions (see the discriminating tests) with role = \"holdout\".")
+    small = [o.name for o in study.observations if o.measured.n < 10]
+    if small:
+        out.append(f"Observations with fewer than 10 measured repeats ({', '.join(small)}): their spread is "
+                   "known only roughly.")
+    summ = [o.name for o in study.observations if o.measured.values is None]
+    if summ:
+        out.append(f"Observations given only as mean, SD and n ({', '.join(summ)}): their distributions cannot be "
+                   "compared quantile by quantile.")
+    if verdict["kind"] == "ambiguous":
+        out.append("The leading explanations fit these data equally well; run the discriminating test named below.")
+    return out
+
+
+__all__ = ["DEFAULT_EFFECTS", "DiagnoseOptions", "Diagnosis", "Plan", "diagnose", "extra_test_menu", "make_plan"]

@@ -1,0 +1,397 @@
+"""The study file of ``gingercal diagnose``: the calibrated model and the observations it is judged against.
+
+A study (TOML, format ``gingercal.study``) names the calibrated materials, the shape (a clump or a
+population, optionally the scan mesh for the resolution effect) and a list of observations.  Each
+observation is a scene with its options, the observable, the measured data (repeats, a bench CSV
+column, or a published mean/SD/n) and a role: ``calibration`` (used to re-fit) or ``holdout``
+(predicted, never fitted).  See docs/diagnose.md for the schema.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from gingercal.errors import FileFormatError, InputError
+from gingercal.io.toml_file import read_toml
+
+FORMAT = "gingercal.study"
+FORMAT_VERSION = 1
+ROLES = ("calibration", "holdout")
+
+#: Parameters the diagnosis may re-fit by default: the particle-steel contact (what the bench tests calibrated).
+DEFAULT_REFIT = ("particle-steel.restitution", "particle-steel.sliding_friction", "particle-steel.rolling_friction")
+
+#: Column-name suffix -> factor to the SI unit of the scene observables.
+UNIT_SUFFIXES = {"_mm": 1.0e-3, "_m": 1.0, "_deg": 1.0, "_s": 1.0}
+
+_TOP = {"format", "format_version", "title", "materials", "clump", "population", "mesh", "mesh_units", "wall",
+        "engine", "simulation", "observation"}
+_SIM = {"repeats", "seed", "refit", "refit_prior", "reference_speed"}
+_OBS = {"name", "scene", "observable", "role", "spread", "options", "data", "note"}
+_DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd"}
+
+
+@dataclass(frozen=True)
+class Measured:
+    """The bench data of one observation, in the observable's SI unit.
+
+    Attributes
+    ----------
+    values : (n,) float64 or None
+        The repeats, when the bench gave them.
+    mean, sd : float
+    n : int
+    source : str
+        Where the numbers came from (file and column, or "published summary").
+    noise_sd : float
+        The measurement's own noise (instrument, reading), SD per repeat in the same unit; the simulated
+        spread is compared with the measured one after adding it (0: not stated).
+    """
+
+    values: np.ndarray | None
+    mean: float
+    sd: float
+    n: int
+    source: str
+    noise_sd: float = 0.0
+
+    @classmethod
+    def from_values(cls, values: Sequence[float], source: str, noise_sd: float = 0.0) -> "Measured":
+        v = np.asarray(values, dtype=np.float64)
+        v = v[np.isfinite(v)]
+        if v.size < 2:
+            raise InputError(f"{source}: at least 2 finite measured values are needed, found {v.size}")
+        return cls(v, float(v.mean()), float(v.std(ddof=1)), int(v.size), source, float(noise_sd))
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One test the model is judged on.
+
+    Attributes
+    ----------
+    name : str
+    scene : str
+        A scene of ``gingercal simulate`` (drop, tilt, roll, repose, ...).
+    observable : str
+        The scene observable compared with the measurement (SI unit of the scene, degrees for ``_deg``).
+    role : {"calibration", "holdout"}
+    options : dict
+        Scene options.
+    measured : Measured
+    spread : bool
+        Also compare the spread (SD over the repeats), not only the mean.
+    """
+
+    name: str
+    scene: str
+    observable: str
+    role: str
+    options: dict
+    measured: Measured
+    spread: bool = True
+    note: str = ""
+
+    @property
+    def compares_spread(self) -> bool:
+        return self.spread and self.measured.n >= 3 and math.isfinite(self.measured.sd)
+
+
+@dataclass(frozen=True)
+class Study:
+    """A whole study (paths absolute).
+
+    Attributes
+    ----------
+    materials : Path
+    clump, population : Path or None
+        Exactly one.
+    mesh : Path or None
+        The scan of the template piece (the resolution effect re-fills it).
+    observations : tuple of Observation
+    repeats : int
+        Simulation repeats per observation and model point.
+    seed : int
+    refit : tuple of str
+        Calibrated parameters the diagnosis may re-fit (``pair.property``).
+    refit_prior : float
+        Prior SD of each re-fitted parameter as a fraction of its calibrated value (a weak prior keeps an
+        underdetermined re-fit finite; it is part of every chi-square reported).
+    reference_speed : float, m/s
+        Impact speed at which the speed-dependent restitution equals the calibrated one (the lab's drop).
+    engine : dict
+        Baseline engine settings.
+    """
+
+    path: Path | None
+    title: str
+    materials: Path
+    clump: Path | None
+    population: Path | None
+    mesh: Path | None
+    mesh_units: str
+    wall: str
+    observations: tuple
+    repeats: int = 16
+    seed: int = 1
+    refit: tuple = DEFAULT_REFIT
+    refit_prior: float = 0.25
+    reference_speed: float = math.sqrt(2 * 9.81 * 0.2)
+    engine: dict = field(default_factory=dict)
+
+    @property
+    def shape_path(self) -> Path:
+        return self.clump if self.clump is not None else self.population  # type: ignore[return-value]
+
+    def by_role(self, role: str) -> list[Observation]:
+        return [o for o in self.observations if o.role == role]
+
+    def to_doc(self, relative_to: Path | None = None) -> dict[str, Any]:
+        """The TOML document of this study (paths relative to ``relative_to`` where possible)."""
+        def rel(p: Path | None) -> str | None:
+            if p is None:
+                return None
+            if relative_to is not None:
+                try:
+                    return os.path.relpath(p, relative_to)
+                except ValueError:
+                    pass
+            return str(p)
+
+        doc: dict[str, Any] = {"format": FORMAT, "format_version": FORMAT_VERSION, "title": self.title,
+                               "materials": rel(self.materials), "wall": self.wall, "mesh_units": self.mesh_units}
+        for k in ("clump", "population", "mesh"):
+            v = rel(getattr(self, k))
+            if v is not None:
+                doc[k] = v
+        if self.engine:
+            doc["engine"] = dict(self.engine)
+        doc["simulation"] = {"repeats": self.repeats, "seed": self.seed, "refit": list(self.refit),
+                             "refit_prior": self.refit_prior, "reference_speed": self.reference_speed}
+        obs = []
+        for o in self.observations:
+            d: dict[str, Any] = {"name": o.name, "scene": o.scene, "observable": o.observable, "role": o.role,
+                                 "spread": o.spread}
+            if o.note:
+                d["note"] = o.note
+            if o.options:
+                d["options"] = dict(o.options)
+            if o.measured.values is not None:
+                d["data"] = {"values": [float(x) for x in o.measured.values]}
+            else:
+                d["data"] = {"mean": o.measured.mean, "sd": o.measured.sd, "n": o.measured.n}
+            if o.measured.noise_sd > 0:
+                d["data"]["measurement_sd"] = o.measured.noise_sd
+            obs.append(d)
+        doc["observation"] = obs
+        return doc
+
+
+def _fail(path: Path, msg: str) -> FileFormatError:
+    return FileFormatError(f"{path}: {msg}")
+
+
+def _check_keys(path: Path, where: str, d: Mapping, allowed: set) -> None:
+    bad = sorted(set(d) - allowed)
+    if bad:
+        raise _fail(path, f"{where}: unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _path(path: Path, doc: Mapping, key: str, required: bool = False) -> Path | None:
+    v = doc.get(key)
+    if v is None:
+        if required:
+            raise _fail(path, f"field '{key}' is missing")
+        return None
+    if not isinstance(v, str):
+        raise _fail(path, f"field '{key}' must be a path string, found {v!r}")
+    p = (path.parent / v).resolve()
+    if not p.exists():
+        raise _fail(path, f"field '{key}': {p} does not exist")
+    return p
+
+
+def _number(path: Path, where: str, v: Any, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
+        raise _fail(path, f"{where} must be a finite number{' > 0' if positive else ''}, found {v!r}")
+    return float(v)
+
+
+def _unit_scale(path: Path, where: str, column: str, data: Mapping) -> float:
+    if "scale" in data:
+        return _number(path, f"{where}.scale", data["scale"], positive=True)
+    for suffix, f in UNIT_SUFFIXES.items():
+        if column.endswith(suffix):
+            return f
+    raise _fail(path, f"{where}: cannot tell the unit of column {column!r} (no _mm/_m/_deg/_s suffix); give scale = "
+                      "the factor to the observable's SI unit")
+
+
+def _measured(path: Path, where: str, data: Any) -> Measured:
+    if not isinstance(data, dict):
+        raise _fail(path, f"{where} must be a table (values, csv + column, or mean + sd + n)")
+    _check_keys(path, where, data, _DATA)
+    noise = data.get("measurement_sd", 0.0)
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not math.isfinite(noise) or noise < 0:
+        raise _fail(path, f"{where}.measurement_sd must be a finite number >= 0 (the observable's unit), found {noise!r}")
+    noise = float(noise)
+    if "values" in data:
+        v = data["values"]
+        if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            raise _fail(path, f"{where}.values must be a list of numbers")
+        scale = _number(path, f"{where}.scale", data.get("scale", 1.0), positive=True)
+        try:
+            return Measured.from_values(np.asarray(v, dtype=np.float64) * scale, f"{path.name} {where}.values",
+                                        noise * scale)
+        except InputError as exc:
+            raise _fail(path, str(exc)) from None
+    if "csv" in data:
+        csv = _path(path, data, "csv", required=True)
+        col = data.get("column")
+        if not isinstance(col, str):
+            raise _fail(path, f"{where}: give column = the CSV column of the measured repeats")
+        from gingercal.io.atomic import read_text
+
+        lines = [ln for ln in read_text(csv, "bench CSV").splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        header = [h.strip() for h in lines[0].split(",")] if lines else []
+        if col not in header:
+            raise FileFormatError(f"{csv}: no column {col!r}; columns are {', '.join(header) or 'none'}")
+        k = header.index(col)
+        vals = []
+        for i, ln in enumerate(lines[1:], start=2):
+            cells = ln.split(",")
+            try:
+                vals.append(float(cells[k]))
+            except (IndexError, ValueError):
+                raise FileFormatError(f"{csv}: data row {i - 1}, column {col!r}: not a number ({ln.strip()!r})") from None
+        scale = _unit_scale(path, where, col, data)
+        try:
+            return Measured.from_values(np.asarray(vals) * scale, f"{csv.name} column {col}", noise * scale)
+        except InputError as exc:
+            raise FileFormatError(f"{csv}: {exc}") from None
+    if {"mean", "sd", "n"} <= set(data):
+        n = data["n"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+            raise _fail(path, f"{where}.n must be an integer >= 2, found {n!r}")
+        scale = _number(path, f"{where}.scale", data.get("scale", 1.0), positive=True)
+        mean = _number(path, f"{where}.mean", data["mean"]) * scale
+        sd = _number(path, f"{where}.sd", data["sd"], positive=True) * scale
+        return Measured(None, mean, sd, int(n), "published summary (mean, SD, n)", noise * scale)
+    raise _fail(path, f"{where}: give values = [...], csv + column, or mean + sd + n")
+
+
+def read_study(path: str | os.PathLike) -> Study:
+    """Read and check a study file; every path relative to the file; every key known.
+
+    Raises
+    ------
+    FileFormatError
+        Missing or unknown keys, bad values, missing input files; the message names the file and the key.
+    """
+    path = Path(path).resolve()
+    doc = read_toml(path)
+    if doc.get("format") != FORMAT:
+        raise _fail(path, f"field 'format' is {doc.get('format')!r}, expected {FORMAT!r}")
+    if doc.get("format_version") != FORMAT_VERSION:
+        raise _fail(path, f"field 'format_version' is {doc.get('format_version')!r}, expected {FORMAT_VERSION}")
+    _check_keys(path, "top level", doc, _TOP)
+    materials = _path(path, doc, "materials", required=True)
+    clump = _path(path, doc, "clump")
+    population = _path(path, doc, "population")
+    if (clump is None) == (population is None):
+        raise _fail(path, "give exactly one of 'clump' and 'population'")
+    mesh = _path(path, doc, "mesh")
+    mesh_units = doc.get("mesh_units", "mm")
+    if mesh_units not in ("mm", "m"):
+        raise _fail(path, f"field 'mesh_units' is {mesh_units!r}, expected mm or m")
+    wall = doc.get("wall", "steel")
+    if not isinstance(wall, str):
+        raise _fail(path, "field 'wall' must be a wall material key of the materials file")
+    sim = doc.get("simulation", {})
+    if not isinstance(sim, dict):
+        raise _fail(path, "[simulation] must be a table")
+    _check_keys(path, "[simulation]", sim, _SIM)
+    repeats = sim.get("repeats", 16)
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 3:
+        raise _fail(path, f"simulation.repeats must be an integer >= 3, found {repeats!r}")
+    seed = sim.get("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise _fail(path, f"simulation.seed must be an integer >= 0, found {seed!r}")
+    refit = sim.get("refit", list(DEFAULT_REFIT))
+    if not isinstance(refit, list) or not all(isinstance(x, str) and x.count(".") == 1 for x in refit):
+        raise _fail(path, "simulation.refit must be a list of 'pair.property' names, e.g. "
+                          "\"particle-steel.restitution\"")
+    prior = _number(path, "simulation.refit_prior", sim.get("refit_prior", 0.25), positive=True)
+    vref = _number(path, "simulation.reference_speed", sim.get("reference_speed", math.sqrt(2 * 9.81 * 0.2)),
+                   positive=True)
+    engine = doc.get("engine", {})
+    if not isinstance(engine, dict):
+        raise _fail(path, "[engine] must be a table of engine settings")
+    from gingercal.dem.settings import settings_from_mapping
+
+    settings_from_mapping(engine, path)  # checked now, used by every run
+    raw = doc.get("observation")
+    if not isinstance(raw, list) or not raw:
+        raise _fail(path, "no [[observation]] tables; a study needs at least one observation")
+    from gingercal.scenes.runner import get_scene
+
+    obs = []
+    names = set()
+    for i, o in enumerate(raw):
+        where = f"observation {i + 1}"
+        if not isinstance(o, dict):
+            raise _fail(path, f"{where} must be a table")
+        _check_keys(path, where, o, _OBS)
+        name = o.get("name")
+        if not isinstance(name, str) or not name:
+            raise _fail(path, f"{where}: field 'name' is missing")
+        if name in names:
+            raise _fail(path, f"{where}: name {name!r} is used twice")
+        names.add(name)
+        where = f"observation {name!r}"
+        scene = o.get("scene")
+        if not isinstance(scene, str):
+            raise _fail(path, f"{where}: field 'scene' is missing")
+        try:
+            module, _ = get_scene(scene)
+        except InputError as exc:
+            raise _fail(path, f"{where}: {exc}") from None
+        observable = o.get("observable", module.MEASURED)
+        if observable not in module.OBSERVABLES:
+            raise _fail(path, f"{where}: scene {scene} has no observable {observable!r}; it has "
+                              f"{', '.join(module.OBSERVABLES)}")
+        role = o.get("role")
+        if role not in ROLES:
+            raise _fail(path, f"{where}: field 'role' is {role!r}, expected calibration or holdout")
+        options = o.get("options", {})
+        if not isinstance(options, dict):
+            raise _fail(path, f"{where}.options must be a table of scene options")
+        spread = o.get("spread", True)
+        if not isinstance(spread, bool):
+            raise _fail(path, f"{where}.spread must be true or false")
+        obs.append(Observation(name, scene, observable, role, dict(options), _measured(path, f"{where}.data",
+                                                                                         o.get("data")),
+                               spread, str(o.get("note", ""))))
+    return Study(path, str(doc.get("title", path.stem)), materials, clump, population, mesh, mesh_units, wall,
+                 tuple(obs), int(repeats), int(seed), tuple(refit), prior, vref, dict(engine))
+
+
+def write_study(path: str | os.PathLike, study: Study) -> Path:
+    """Write ``study`` as TOML (atomically), paths relative to the file's folder."""
+    import tomli_w
+
+    from gingercal.io.atomic import atomic_write_text
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = study.to_doc(path.parent.resolve())
+    return atomic_write_text(path, "# made by gingercal diagnose; see docs/diagnose.md\n" + tomli_w.dumps(doc))
+
+
+__all__ = ["DEFAULT_REFIT", "FORMAT", "Measured", "Observation", "Study", "read_study", "write_study"]

@@ -1,0 +1,236 @@
+"""gingercal diagnose: study files, the statistics, and reduced twin experiments (two effects and a null).
+
+The reduced twins use a single ginger sphere dropped on steel from 150 and 500 mm (calibration) and 30 mm (held out) (deterministic: the simulation
+noise is zero, the measurement noise is what the twin adds), the particle-steel restitution re-fitted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gingercal.diagnose import analysis as A
+from gingercal.diagnose.effects import LIBRARY
+from gingercal.diagnose.run import DiagnoseOptions, diagnose, extra_test_menu, make_plan
+from gingercal.diagnose.study import read_study
+from gingercal.diagnose.twin import make_twin
+from gingercal.errors import FileFormatError, InputError
+from gingercal.io.clump import Clump, write_clump
+
+RHO = 1100.0
+
+
+def sphere_clump(path, R=0.015):
+    v = 4 / 3 * math.pi * R ** 3
+    m = v * RHO
+    write_clump(path, Clump(centres=np.zeros((1, 3)), radii=np.array([R]), mass=m,
+                            inertia_principal=np.full(3, 0.4 * m * R * R), volume=v, density=RHO,
+                            rotation_from_mesh=np.eye(3), translation_from_mesh=np.zeros(3), com_mesh=np.zeros(3),
+                            dimensions=np.full(3, 2 * R), name="sphere", method={"name": "test"}))
+    return path
+
+
+def drop_template(tmp_path, cli) -> object:
+    mats = tmp_path / "materials.toml"
+    assert cli("materials", "init", mats).exit_code == 0
+    sphere_clump(tmp_path / "s.clump.json")
+    obs = []
+    for name, h, role in (("drop_150", 0.15, "calibration"), ("drop_500", 0.5, "calibration"),
+                          ("drop_30", 0.03, "holdout")):
+        obs.append(f"""
+[[observation]]
+name = "{name}"
+scene = "drop"
+observable = "rebound_height_com"
+role = "{role}"
+spread = false
+options = {{ drop_height = {h}, max_time_after_impact = 0.5, sample_interval = 0.004 }}
+data = {{ mean = 0.05, sd = 0.002, n = 30 }}
+""")
+    (tmp_path / "t.toml").write_text(f"""
+format = "gingercal.study"
+format_version = 1
+materials = "materials.toml"
+clump = "s.clump.json"
+[simulation]
+repeats = 3
+seed = 2
+refit = ["particle-steel.restitution"]
+""" + "".join(obs))
+    return read_study(tmp_path / "t.toml")
+
+
+def needs_engine(*fields):
+    from gingercal.dem.contact_params import PairSpec
+    from gingercal.dem.settings import EngineSettings
+
+    have = {f.name for f in dataclasses.fields(EngineSettings)} | {f.name for f in dataclasses.fields(PairSpec)}
+    missing = [f for f in fields if f not in have]
+    return pytest.mark.skipif(bool(missing), reason=f"engine lacks {missing}")
+
+
+# -- the study file --------------------------------------------------------------------------------
+
+
+def test_study_file_errors_name_the_key(tmp_path, cli):
+    drop_template(tmp_path, cli)
+    text = (tmp_path / "t.toml").read_text()
+    cases = {
+        "typo": text.replace("[simulation]", "[simulation]\nrepeatz = 3"),
+        "role": text.replace('role = "holdout"', 'role = "test"'),
+        "observable": text.replace('observable = "rebound_height_com"', 'observable = "bounce"', 1),
+        "file": text.replace('clump = "s.clump.json"', 'clump = "missing.clump.json"'),
+        "data": text.replace("data = { mean = 0.05, sd = 0.002, n = 30 }", "data = { mean = 0.05 }", 1),
+    }
+    expect = {"typo": "repeatz", "role": "'test'", "observable": "bounce", "file": "does not exist", "data": "values"}
+    for k, t in cases.items():
+        p = tmp_path / f"{k}.toml"
+        p.write_text(t)
+        with pytest.raises(FileFormatError, match=expect[k]):
+            read_study(p)
+
+
+def test_study_reads_a_bench_csv_with_units(tmp_path, cli, samples):
+    s = read_study(samples / "diagnose" / "study.toml")
+    o = {x.name: x for x in s.observations}
+    assert o["restitution"].measured.n == 30
+    assert o["restitution"].measured.mean == pytest.approx(0.0386, abs=1e-6)  # mm -> m
+    assert o["restitution"].measured.noise_sd == pytest.approx(0.001)
+    assert o["sliding"].measured.mean == pytest.approx(25.75, abs=1e-9)
+
+
+def test_cli_reports_a_bad_study_in_one_line(tmp_path, cli):
+    p = tmp_path / "bad.toml"
+    p.write_text('format = "gingercal.study"\nformat_version = 1\n')
+    r = cli("diagnose", "run", p, "--out", tmp_path / "o")
+    assert r.exit_code == 4
+    assert "materials" in r.stderr and "Traceback" not in r.stderr
+
+
+# -- the statistics ----------------------------------------------------------------------------------
+
+
+def test_surface_recovers_a_quadratic_and_its_error():
+    u = np.array([0.0, 1.0, 2.0, 3.0])
+    y = np.column_stack([1 + 2 * u - 0.5 * u ** 2, 3 * u])
+    se = np.full_like(y, 0.01)
+    s = A.Surface.fit(u, y, se)
+    p, pse = s.predict(1.5)
+    assert p == pytest.approx([1 + 3 - 0.5 * 2.25, 4.5], abs=1e-9)
+    assert np.all(pse > 0) and np.all(pse < 0.02)
+
+
+def test_refit_finds_the_parameter_and_a_profile_interval():
+    # two calibration statistics y = 2 s + θ and y = -s + θ (θ0 = 1, Δθ free): the truth s = 0.3, Δθ = 0.1
+    u = np.linspace(0, 1, 4)
+    Y = np.column_stack([2 * u + 1.0, -u + 1.0, 4 * u + 1.0])
+    SE = np.full_like(Y, 1e-4)
+    lin = A.Linearisation(np.array([1.0, 1.0, 1.0]), np.full(3, 1e-4), np.ones((3, 1)), np.zeros((3, 1)),
+                          np.array([1.0]), np.array([10.0]), np.array([-5.0]), np.array([5.0]))
+    y = np.array([2 * 0.3 + 1.1, -0.3 + 1.1, 4 * 0.3 + 1.1])
+    sig = np.full(3, 0.01)
+    cal = np.array([True, True, False])
+    f = A.fit_candidate("x", y, sig, cal, lin, A.Surface.fit(u, Y, SE), grid=201)
+    assert f.u == pytest.approx(0.3, abs=2e-3)
+    assert f.dtheta[0] == pytest.approx(0.1, abs=3e-3)
+    assert f.u_ci[0] < 0.3 < f.u_ci[1] and f.u_ci[1] - f.u_ci[0] < 0.05
+    assert abs(f.z[2]) < 1.5  # the held-out statistic is predicted
+    base = A.fit_candidate("baseline", y, sig, cal, lin, None)
+    assert A.score(f, base) > 100
+
+
+def test_localise_finds_a_narrow_simulated_spread():
+    rng = np.random.default_rng(0)
+    m = rng.normal(10, 2, 60)
+    s = rng.normal(10, 0.5, 60)
+    d = A.localise(m, s, rng)
+    assert d["spread_ratio"] < 0.5 and d["spread_p"] < 1e-6
+    assert d["differs"][0] and d["differs"][-1] and not d["differs"][2]  # the tails differ, the median not
+
+
+def test_budget_drops_parts_in_order(tmp_path, cli):
+    s = drop_template(tmp_path, cli)
+    opts = DiagnoseOptions(effects=("speed_restitution", "population"), levels=4, budget=9 * 13)
+    plan = make_plan(s, opts, list(opts.effects), len(extra_test_menu(s)))
+    assert plan.needed <= 117 and plan.dropped[0] == "extra tests"
+    with pytest.raises(InputError, match="budget"):
+        make_plan(s, dataclasses.replace(opts, budget=5), list(opts.effects), 0)
+
+
+def test_every_effect_has_bounds_and_a_story():
+    for e in LIBRARY.values():
+        assert e.lower < e.upper and len(e.story) > 40
+        v = e.levels(4)
+        assert v.min() >= e.lower - 1e-12 and v.max() <= e.upper + 1e-12
+        if e.off is not None:
+            assert e.off in v
+
+
+# -- reduced twins --------------------------------------------------------------------------------
+
+
+def _twin_and_diagnose(tmp_path, cli, effect, strength, seed=0):
+    t = drop_template(tmp_path, cli)
+    r = make_twin(t, tmp_path / "twin", effect, strength, seed=seed, repeats=30, noise=0.02,
+                  cache=tmp_path / "cache", workers=0)
+    d = diagnose(r["study"], tmp_path / "diag", DiagnoseOptions(effects=("speed_restitution", "cohesion"), levels=4,
+                                                                bootstrap=60, verify=1, extra_tests=False),
+                 cache=tmp_path / "cache", workers=0)
+    return d, r["answer_key"]
+
+
+@needs_engine("restitution_speed_exponent", "cohesion")
+def test_null_twin_reports_no_significant_gap(tmp_path, cli):
+    d, _ = _twin_and_diagnose(tmp_path, cli, "none", None)
+    assert d.verdict["kind"] == "no_significant_gap", d.verdict["text"]
+    assert (tmp_path / "diag" / "gap.png").stat().st_size > 10_000
+    assert "No significant gap" in (tmp_path / "diag" / "report.md").read_text()
+
+
+@needs_engine("restitution_speed_exponent", "cohesion")
+def test_speed_twin_names_the_withheld_effect_and_its_strength(tmp_path, cli):
+    d, key = _twin_and_diagnose(tmp_path, cli, "speed_restitution", 0.15)
+    top = d.doc["ranking"][0]
+    assert d.verdict["kind"] == "explained", d.verdict["text"]
+    assert top["effect"] == "speed_restitution"
+    assert top["ci95"][0] <= 0.15 <= top["ci95"][1], top
+    assert top["holdout_gap_reduction"] >= 0.7
+    doc = json.loads((tmp_path / "diag" / "result.json").read_text())
+    assert doc["provenance"]["inputs"]
+
+
+@needs_engine("restitution_speed_exponent", "cohesion")
+def test_cohesion_twin_names_cohesion(tmp_path, cli):
+    d, key = _twin_and_diagnose(tmp_path, cli, "cohesion", 3.0e4)
+    top = d.doc["ranking"][0]
+    assert top["effect"] == "cohesion", d.verdict["text"]
+    assert top["ci95"][0] <= 3.0e4 <= top["ci95"][1], top
+    assert top["holdout_gap_reduction"] >= 0.7
+
+
+def test_cli_twin_then_run_writes_every_output(tmp_path, cli):
+    drop_template(tmp_path, cli)
+    r = cli("diagnose", "twin", "--template", tmp_path / "t.toml", "--effect", "none", "--seed", "3", "--out",
+            tmp_path / "tw", "--repeats", "10", "--noise", "0.02", "--workers", "0", "--json", tmp_path / "key.json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    key = json.loads((tmp_path / "key.json").read_text())
+    assert key["effect"] == "none" and set(key["observations"]) == {"drop_150", "drop_500", "drop_30"}
+    r = cli("diagnose", "run", tmp_path / "tw" / "study.toml", "--out", tmp_path / "d", "--effects",
+            "population,rolling_model", "--levels", "3", "--bootstrap", "20", "--no-extra-tests", "--workers", "0",
+            "--json", tmp_path / "d.json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    for f in ("result.json", "report.md", "gap.png", "profiles.png"):
+        assert (tmp_path / "d" / f).stat().st_size > 500, f
+    doc = json.loads((tmp_path / "d.json").read_text())
+    assert doc["format"] == "gingercal.diagnosis" and len(doc["ranking"]) == 2
+    assert doc["cost"]["simulations_run"] > 0
+    # a rerun does no simulation: every run is read back from the cache
+    r = cli("diagnose", "run", tmp_path / "tw" / "study.toml", "--out", tmp_path / "d", "--effects",
+            "population,rolling_model", "--levels", "3", "--bootstrap", "20", "--no-extra-tests", "--workers", "0",
+            "--json", tmp_path / "d2.json")
+    assert r.exit_code == 0
+    assert json.loads((tmp_path / "d2.json").read_text())["cost"]["simulations_run"] == 0
