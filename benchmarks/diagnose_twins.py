@@ -9,7 +9,7 @@ verdict, where the withheld effect ranked, its strength estimate and 95 % CI, an
 (simulated at the fitted point).
 
     .venv/bin/python benchmarks/diagnose_twins.py --out results/twins [--cases speed_restitution,none:0,...]
-        [--levels 4] [--workers 2]
+        [--levels 4] [--verify 1] [--repeats 8] [--workers 2]
 
 Acceptance of issue 8: six effects ranked first in >= 5, held-out gap -70 % or more, strength inside the CI;
 null twins "no significant gap" in >= 4 of 5 seeds; the out-of-library twin not confidently misattributed.
@@ -32,12 +32,12 @@ from gingercal.diagnose.twin import make_twin  # noqa: E402
 
 #: effect -> hidden strength (each chosen to give a standardised baseline gap of at least 3 on some test)
 STRENGTHS = {
-    "population": 0.30,
-    "resolution": 60.0,
-    "speed_restitution": 0.20,
+    "population": 0.20,
+    "resolution": 40.0,
+    "speed_restitution": 0.08,
     "rolling_model": 0.30,
-    "anisotropic_friction": 1.6,
-    "cohesion": 2.0e4,
+    "anisotropic_friction": 1.3,
+    "cohesion": 1.0e4,
 }
 DEFAULT_CASES = [*STRENGTHS, "none:0", "none:1", "none:2", "none:3", "none:4", "rolling_convention"]
 
@@ -88,13 +88,23 @@ def main() -> None:
     ap.add_argument("--cases", default=",".join(DEFAULT_CASES))
     ap.add_argument("--levels", type=int, default=4)
     ap.add_argument("--bootstrap", type=int, default=200)
+    ap.add_argument("--verify", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=None, help="simulated repeats per point (default: the template's)")
     ap.add_argument("--workers", type=int, default=None)
     a = ap.parse_args()
     cache = a.out / "cache"
-    opts = DiagnoseOptions(levels=a.levels, bootstrap=a.bootstrap, verify=2, extra_tests=False)
+    opts = DiagnoseOptions(levels=a.levels, bootstrap=a.bootstrap, verify=a.verify, extra_tests=False)
+    template = a.template
+    if a.repeats is not None:  # a copy of the template with another number of simulated repeats
+        import dataclasses
+
+        from gingercal.diagnose.study import read_study, write_study
+
+        t = read_study(template)
+        template = write_study(a.out / "template.toml", dataclasses.replace(t, repeats=a.repeats))
     rows = []
     for case in a.cases.split(","):
-        row = run_case(case.strip(), a.out, cache, a.template, opts, a.workers)
+        row = run_case(case.strip(), a.out, cache, template, opts, a.workers)
         rows.append(row)
         print(json.dumps(row), flush=True)
     cols = ["case", "strength", "max_z_measured", "verdict", "top", "rank", "estimate", "ci95", "inside",

@@ -173,10 +173,16 @@ class Fit:
     n_params: int = 0
 
 
+def var_floor(var: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Variances kept above (1e-6 |scale|)² + 1e-30: a statistic measured and simulated without any noise (a
+    deterministic repeat) still gets a finite weight."""
+    return np.maximum(var, (1e-6 * np.abs(np.nan_to_num(scale))) ** 2 + 1e-30)
+
+
 def _refit(r: np.ndarray, var: np.ndarray, lin: Linearisation, cal: np.ndarray) -> tuple[np.ndarray, float]:
     """Δθ minimising the calibration χ² of residuals ``r`` (+ prior), within bounds; returns (Δθ, χ²)."""
     P = lin.J.shape[1]
-    w = 1.0 / np.sqrt(var[cal])
+    w = 1.0 / np.sqrt(var_floor(var[cal], r[cal]))
     if P == 0:
         return np.zeros(0), float(np.sum((r[cal] * w) ** 2))
     A = np.vstack([lin.J[cal] * w[:, None], np.diag(1.0 / lin.tau)])
@@ -251,14 +257,14 @@ def fit_candidate(name: str, y: np.ndarray, sig: np.ndarray, cal: np.ndarray, li
         dg = (surface.predict(u_best + h)[0] - surface.predict(u_best - h)[0]) / (2 * h)
         G = np.column_stack([dg, lin.J])
     if G.shape[1]:
-        w = 1.0 / np.sqrt(sig[cal] ** 2 + pred_se[cal] ** 2)
+        w = 1.0 / np.sqrt(var_floor(sig[cal] ** 2 + pred_se[cal] ** 2, y[cal]))
         prior = np.zeros((lin.J.shape[1], G.shape[1]))
         prior[:, G.shape[1] - lin.J.shape[1]:] = np.diag(1.0 / lin.tau)
         Acal = np.vstack([np.nan_to_num(G[cal] * w[:, None]), prior])
         cov = np.linalg.pinv(Acal.T @ Acal)
         par_var = np.einsum("si,ij,sj->s", np.nan_to_num(G), cov, np.nan_to_num(G))
         pred_se = np.where(hold, np.sqrt(pred_se ** 2 + np.maximum(par_var, 0.0)), pred_se)
-    z = (y - pred) / np.sqrt(sig ** 2 + pred_se ** 2)
+    z = (y - pred) / np.sqrt(var_floor(sig ** 2 + pred_se ** 2, y))
     fin = np.isfinite(z)
     return Fit(name, u_best, ci, at_bound, dth, chi, pred, pred_se, z,
                float(np.sum(z[hold & fin] ** 2)), float(np.sum(z[fin] ** 2)), prof, 0 if surface is None else n_params)

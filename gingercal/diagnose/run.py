@@ -43,8 +43,9 @@ FORMAT_VERSION = 1
 #: Relative finite-difference step of the sensitivities (and its floor, in the parameter's unit).
 FD_STEP = 0.05
 FD_FLOOR = 0.01
-#: Rounds of simulation at the leaders' fitted points: the first corrects the surrogate, the last verifies.
-REFINE_ROUNDS = 2
+#: Most rounds of simulation at the leaders' fitted points: each corrects the surrogate by the error seen there and
+#: re-fits; the last (or the first that moved no leader by more than a tenth of its interval) is the verification.
+REFINE_ROUNDS = 3
 #: Default effects examined (the whole library).
 DEFAULT_EFFECTS = tuple(LIBRARY)
 
@@ -359,10 +360,16 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
     lin_b = lin
     verified: dict[str, dict] = {}
     stage["name"] = "verification"
+    rounds = 0
     for rnd in range(REFINE_ROUNDS if lead else 0):
+        rounds = rnd + 1
         vpts = {e: point(f"fit{rnd}_{e}", e, float(LIBRARY[e].from_fit(fits[e].u)), fits[e].dtheta) for e in lead}
         vpts["baseline_refit"] = point(f"fit{rnd}_baseline", dth=base_fit.dtheta)
         r = ev.run(list(vpts.values()))
+        # converged when the last correction moved every leader by less than a tenth of its interval
+        converged = rnd > 0 and all(abs(fits[e].u - prev_u[e]) <= 0.1 * max(fits[e].u_ci[1] - fits[e].u_ci[0], 1e-12)
+                                    for e in lead)
+        prev_u = {e: fits[e].u for e in lead}
         for e, p in vpts.items():
             yv, sev, per = _sim_vectors(defs, {o: r[(p.label, o)] for o in obs_names}, rng, noise)
             f = base_fit if e == "baseline_refit" else fits[e]
@@ -372,7 +379,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             z_after = (y - yv) / np.sqrt(sig ** 2 + sev ** 2)
             verified[e] = {"point": p.to_json(), "stats": yv, "se": sev, "per_obs": per, "surrogate_z": zs,
                            "z_after": z_after, "values": {o: r[(p.label, o)] for o in obs_names}, "round": rnd + 1}
-            if rnd == REFINE_ROUNDS - 1:
+            if rnd == REFINE_ROUNDS - 1 or converged:
                 continue
             ok = np.isfinite(err)
             if e == "baseline_refit":
@@ -380,6 +387,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
                                             se0=np.where(ok, sev, lin_b.se0))
             else:
                 surfaces[e] = surfaces[e].corrected(np.where(ok, err, 0.0), np.where(ok, sev, 0.0))
+        if converged:
+            break
         if rnd < REFINE_ROUNDS - 1:
             base_fit = A.fit_candidate("baseline", y, sig, cal, lin_b, None)
             for e in lead:
@@ -443,7 +452,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "unavailable_effects": unavailable,
         "statistics": [dataclasses.asdict(d) for d in defs],
         "calibrated": theta, "sensitivities": {"names": names, "step": steps.tolist(), "J": J.tolist()},
-        "plan": plan.to_json(),
+        "plan": plan.to_json() | {"refinement_rounds": rounds},
         "cost": {"simulations_run": ev.simulations, "simulations_reused": ev.reused,
                  "batch_wall_seconds": ev.wall_s, "wall_seconds": time.perf_counter() - t_start},
         "options": dataclasses.asdict(options),

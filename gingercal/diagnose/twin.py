@@ -108,7 +108,8 @@ def make_twin(template: Study | str | os.PathLike, out: str | os.PathLike, effec
             rel = float(noise)
         else:
             rel = o.measured.sd / abs(o.measured.mean) if o.measured.mean != 0 else 0.0
-        sd = rel * abs(mean)
+        # a mean of zero (a piece that never rebounds) still gets the bench's noise, on the bench's scale
+        sd = rel * (abs(mean) if mean != 0 else abs(o.measured.mean))
         noisy = v + np.random.default_rng([int(seed), 17, i]).normal(0.0, 1.0, v.shape) * sd
         m = Measured.from_values(noisy, f"twin of {o.name}", noise_sd=sd)
         obs.append(dataclasses.replace(o, measured=m))
