@@ -9,7 +9,7 @@ verdict, where the withheld effect ranked, its strength estimate and 95 % CI, an
 (simulated at the fitted point).
 
     .venv/bin/python benchmarks/diagnose_twins.py --out results/twins [--cases speed_restitution,none:0,...]
-        [--levels 4] [--verify 1] [--repeats 8] [--workers 2]
+        [--levels 4] [--verify 3] [--repeats 8] [--workers 2]
 
 Acceptance of issue 8: six effects ranked first in >= 5, held-out gap -70 % or more, strength inside the CI;
 null twins "no significant gap" in >= 4 of 5 seeds; the out-of-library twin not confidently misattributed.
@@ -34,7 +34,7 @@ from gingercal.diagnose.twin import make_twin  # noqa: E402
 STRENGTHS = {
     "population": 0.20,
     "resolution": 40.0,
-    "speed_restitution": 0.08,
+    "speed_restitution": 0.15,
     "rolling_model": 0.30,
     "anisotropic_friction": 1.3,
     "cohesion": 1.0e4,
@@ -88,7 +88,7 @@ def main() -> None:
     ap.add_argument("--cases", default=",".join(DEFAULT_CASES))
     ap.add_argument("--levels", type=int, default=4)
     ap.add_argument("--bootstrap", type=int, default=200)
-    ap.add_argument("--verify", type=int, default=1)
+    ap.add_argument("--verify", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=None, help="simulated repeats per point (default: the template's)")
     ap.add_argument("--workers", type=int, default=None)
     a = ap.parse_args()

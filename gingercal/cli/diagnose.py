@@ -35,7 +35,8 @@ def run_cmd(
     levels: int = typer.Option(4, "--levels", help="Simulated levels of each effect's parameter (>= 3)."),
     budget: Optional[int] = typer.Option(None, "--budget", help="Most scene simulations to run; parts are dropped in a "
                                                                 "stated order to fit."),
-    verify: int = typer.Option(2, "--verify", help="Leading candidates simulated at their fitted points."),
+    verify: int = typer.Option(3, "--verify", help="Most leading candidates simulated and refined at their fitted "
+                                                   "points (those within 10 of the best surrogate score)."),
     extra_tests: bool = typer.Option(True, "--extra-tests/--no-extra-tests", help="Look for the test that would decide."),
     bootstrap: int = typer.Option(200, "--bootstrap", help="Parametric bootstrap draws of the ranking."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstraps (simulations use the study's seed)."),

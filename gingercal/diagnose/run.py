@@ -63,7 +63,8 @@ class DiagnoseOptions:
     budget : int or None
         Most scene simulations (repeats) to run; None: as many as the plan needs.
     verify : int
-        Leading candidates simulated at their fitted points.
+        Most leading candidates simulated (and refined) at their fitted points; those whose surrogate score is
+        within 10 of the best are.
     extra_tests : bool
         Look for the discriminating extra test.
     alpha : float
@@ -77,7 +78,7 @@ class DiagnoseOptions:
     effects: tuple = DEFAULT_EFFECTS
     levels: int = 4
     budget: int | None = None
-    verify: int = 2
+    verify: int = 3
     extra_tests: bool = True
     alpha: float = 0.05
     bootstrap: int = 200
@@ -356,7 +357,11 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
     # 4: the leaders (and the re-fitted baseline) simulated at their fitted points; the error the simulation
     # shows there corrects the surrogate and the fit is repeated (a Newton step); the last round is the
     # verification the "how far" figures come from
-    lead = first[: plan.verify]
+    # the candidates within reach of the best surrogate score (Δscore < 10) are all simulated: a surrogate fit that
+    # is never checked must not outrank one that was
+    best_score = A.score(fits[first[0]], base_fit) if first else 0.0
+    lead = [e for e in first[: plan.verify] if A.score(fits[e], base_fit) >= best_score - 10.0] or first[:1]
+    lead = lead if plan.verify else []
     lin_b = lin
     verified: dict[str, dict] = {}
     stage["name"] = "verification"
