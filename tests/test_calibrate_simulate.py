@@ -5,23 +5,13 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
 import pytest
 
 from gingercal.dem.verification.oracles import Body, ImpactCase, integrate_contact
-from gingercal.io.clump import Clump, write_clump
+from helpers import sphere_clump
 
 RHO = 1094.7
 
-
-def sphere_clump(path, R=0.02):
-    v = 4 / 3 * math.pi * R ** 3
-    m = v * RHO
-    write_clump(path, Clump(centres=np.zeros((1, 3)), radii=np.array([R]), mass=m,
-                            inertia_principal=np.full(3, 0.4 * m * R * R), volume=v, density=RHO,
-                            rotation_from_mesh=np.eye(3), translation_from_mesh=np.zeros(3), com_mesh=np.zeros(3),
-                            dimensions=np.full(3, 2 * R), name="sphere", method={"name": "test"}))
-    return path
 
 
 def test_restitution_simulate_reports_the_lab_comparison(tmp_path, cli):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 
 import numpy as np
 import pytest
@@ -19,25 +18,16 @@ from gingercal.diagnose.run import DiagnoseOptions, diagnose, extra_test_menu, m
 from gingercal.diagnose.study import read_study
 from gingercal.diagnose.twin import make_twin
 from gingercal.errors import FileFormatError, InputError
-from gingercal.io.clump import Clump, write_clump
+from helpers import sphere_clump
 
 RHO = 1100.0
 
-
-def sphere_clump(path, R=0.015):
-    v = 4 / 3 * math.pi * R ** 3
-    m = v * RHO
-    write_clump(path, Clump(centres=np.zeros((1, 3)), radii=np.array([R]), mass=m,
-                            inertia_principal=np.full(3, 0.4 * m * R * R), volume=v, density=RHO,
-                            rotation_from_mesh=np.eye(3), translation_from_mesh=np.zeros(3), com_mesh=np.zeros(3),
-                            dimensions=np.full(3, 2 * R), name="sphere", method={"name": "test"}))
-    return path
 
 
 def drop_template(tmp_path, cli) -> object:
     mats = tmp_path / "materials.toml"
     assert cli("materials", "init", mats).exit_code == 0
-    sphere_clump(tmp_path / "s.clump.json")
+    sphere_clump(tmp_path / "s.clump.json", R=0.015, rho=RHO)
     obs = []
     for name, h, role in (("drop_150", 0.15, "calibration"), ("drop_500", 0.5, "calibration"),
                           ("drop_30", 0.03, "holdout")):
@@ -51,7 +41,7 @@ spread = false
 options = {{ drop_height = {h}, max_time_after_impact = 0.5, sample_interval = 0.004 }}
 data = {{ mean = 0.05, sd = 0.002, n = 30 }}
 """)
-    (tmp_path / "t.toml").write_text(f"""
+    (tmp_path / "t.toml").write_text("""
 format = "gingercal.study"
 format_version = 1
 materials = "materials.toml"

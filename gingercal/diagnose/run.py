@@ -34,7 +34,7 @@ from gingercal.diagnose.effects import LIBRARY, EffectUnavailable, get_effect
 from gingercal.diagnose.model import (
     PROPERTY_BOUNDS, Evaluator, ModelSpec, Point, build_context, calibrated_theta, observation_key,
 )
-from gingercal.diagnose.study import Measured, Observation, Study, read_study
+from gingercal.diagnose.study import Observation, Study, read_study
 from gingercal.errors import InputError
 
 FORMAT = "gingercal.diagnosis"
@@ -366,6 +366,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
     verified: dict[str, dict] = {}
     stage["name"] = "verification"
     rounds = 0
+    prev_u: dict[str, float] = {}
     for rnd in range(REFINE_ROUNDS if lead else 0):
         rounds = rnd + 1
         vpts = {e: point(f"fit{rnd}_{e}", e, float(LIBRARY[e].from_fit(fits[e].u)), fits[e].dtheta) for e in lead}
