@@ -225,6 +225,14 @@ _LAZY: dict[str, tuple[str, str]] = {
     "end_sizes": ("gingercal.shape.end_sizes", "end_sizes"),
     # Engine extensions (H1): SphereSet(centres, radii, material, motion): a wall body of fixed spheres (a bed of pieces).
     "SphereSet": ("gingercal.dem.walls", "SphereSet"),
+    # --- optimise validate / --method gp (issue 7, H2) ----------------------------------------------------------
+    # optimise_validate(fit_json, out, materials, clump=|population=, replicates=, points=, ...) -> Validation:
+    # the solve's recommended point and a spread of its solution set simulated, vs the 95 % prediction interval.
+    "optimise_validate": ("gingercal.doe.validate", "optimise_validate"),
+    "Validation": ("gingercal.doe.validate", "Validation"),
+    # fit_gp(results, factors, response, levels=, kernel=, seed=) -> GpFit: the GP surrogate `solve` accepts.
+    "fit_gp": ("gingercal.doe.gp", "fit_gp"),
+    "GpFit": ("gingercal.doe.gp", "GpFit"),
     # --- the generic scene file (issue 5, H4): run_scene("custom", pieces, mats, CustomOptions(walls=..., insert=...,
     # stop=..., output=...)) or simulate("custom", ..., scene_file=...); docs/scene-file.md.
     "CustomOptions": ("gingercal.scenes.custom", "CustomOptions"),

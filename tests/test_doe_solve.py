@@ -117,3 +117,43 @@ def test_gradient_matches_finite_differences(bowl):
         e[j] = h
         fd = (m.predict(x + e) - m.predict(x - e)) / (2 * h)
         assert np.allclose(g[:, j], fd, atol=1e-6)
+
+
+def test_a_reachable_target_the_search_missed_is_found_between_the_extremes(bowl, monkeypatch):
+    """If every search end point misses a target inside the reachable range, the solve bisects the
+    segment between the model's extremes (ŷ is continuous on the convex box) instead of calling it
+    unreachable. The search is sabotaged here: every end point is sent to the box centre, ŷ ≈ 1."""
+    import gingercal.doe.solve as S
+
+    real = S._project
+    calls = []
+
+    def broken(m, x, T, box, iters=30):
+        calls.append(len(x))
+        return np.zeros_like(x) if len(calls) == 1 else real(m, x, T, box, iters)
+
+    monkeypatch.setattr(S, "_project", broken)
+    s = S.solve(bowl, Goal("target", 2.0), starts=4, seed=0, set_size=0)
+    assert s["feasible"] and s["solution"]["predicted"] == pytest.approx(2.0, abs=1e-6)
+    lo, hi = s["reachable"]
+    assert lo == pytest.approx(1.0, abs=0.02) and hi == pytest.approx(3.0, abs=0.02)
+
+
+def test_plausible_region_is_where_the_mean_cannot_be_told_from_the_target(bowl):
+    s = solve(bowl, Goal("target", 1.5), starts=8, seed=2, set_size=1024)
+    pl = s["plausible"]
+    assert pl["n_sampled"] == 1024 and pl["n"] == round(pl["fraction"] * 1024)
+    # the bowl's noise is ≈ 0.008: T = 1.5 is told apart from ŷ except in a thin ring about a² + b² = 0.5 (coded);
+    # its area (≈ 2π r · width) is a few % of the box (4)
+    assert 0.0 < pl["fraction"] < 0.1
+    # brute force on the same Sobol sample: |ŷ − T| ≤ t(0.975, df) · se
+    from scipy.stats import qmc
+
+    pts = qmc.Sobol(d=2, scramble=True, rng=np.random.default_rng(2)).random_base2(10) * 2 - 1
+    q = stats.t.ppf(0.975, bowl.full.df_resid)
+    ok = np.abs(bowl.full.predict(pts) - 1.5) <= q * bowl.full.prediction_se(pts)
+    assert pl["n"] == int(ok.sum())
+    r = np.sqrt((pts[ok] ** 2).sum(axis=1))
+    assert np.all(np.abs(r - math.sqrt(0.5)) < 0.05)  # the ring, within 0.05 coded
+    for j, name in enumerate(("a", "b")):
+        assert pl["factor_ranges"][name] == pytest.approx([5 + 5 * pts[ok, j].min(), 5 + 5 * pts[ok, j].max()])

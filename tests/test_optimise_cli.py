@@ -137,8 +137,14 @@ def test_unreachable_target_names_the_nearest_point(cli, tmp_path):
                                       for i, (a, b) in enumerate(rows)))
     r = cli("optimise", "fit", p, "--factors", "a,b", "--response", "y", "--model", "linear", "--target", "20",
             "--starts", "8")
-    assert r.exit_code == 0, r.stderr
+    # an unreachable target is a ConvergenceError (exit 5) after the tables, naming the reachable range
+    assert r.exit_code == 5, r.stderr
     flat = " ".join(r.stdout.split())
-    assert "Target not reachable" in flat and "outside what the model reaches" in " ".join(r.stderr.split())
+    err = " ".join(r.stderr.split())
+    assert "Target not reachable" in flat and "outside what the model reaches" in err
+    import re
+
+    lo, hi = map(float, re.search(r"inside the bounds, (\S+) to (\S+) \(nearest", err).groups())
+    assert lo == pytest.approx(8.0, abs=0.05) and hi == pytest.approx(12.0, abs=0.05)  # 10 ∓ 2, noise ±0.01·6
     # the title's count is separated from the words (regression: "search(2)")
     assert "search(" not in flat

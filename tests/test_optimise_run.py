@@ -11,27 +11,15 @@ import time
 import tomllib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from gingercal.doe.scene_task import SceneTask, optimise_run
 from gingercal.errors import InputError
 from gingercal.io.atomic import read_json
-from gingercal.io.clump import Clump, write_clump
 from gingercal.io.design_csv import read_design_csv
 from gingercal.io.materials import read_materials
+from helpers import sphere_clump
 
-
-
-def sphere_clump(path: Path, R: float, rho: float = 1094.7) -> Path:
-    """A clump file of one solid sphere (mass and inertia of the sphere)."""
-    v = 4 / 3 * math.pi * R ** 3
-    m = v * rho
-    write_clump(path, Clump(centres=np.zeros((1, 3)), radii=np.array([R]), mass=m,
-                            inertia_principal=np.full(3, 0.4 * m * R * R), volume=v, density=rho,
-                            rotation_from_mesh=np.eye(3), translation_from_mesh=np.zeros(3), com_mesh=np.zeros(3),
-                            dimensions=np.full(3, 2 * R), name="sphere", method={"name": "test"}))
-    return path
 
 
 # a 70 mm cylinder of 100 spheres of 5 mm: 1-2 s a run here, with a pile that has both flanks
@@ -64,6 +52,7 @@ def test_every_row_is_simulated_with_its_values_and_a_rerun_does_no_work(tmp_pat
     r = _run(cli, design, mats, clump, out, "--json", tmp_path / "s.json")
     assert r.exit_code == 0, r.stdout + r.stderr
     assert "4 run(s) finished" in r.stdout
+    assert "[green]" not in r.stdout and "finished" in r.stdout.split("Runs (")[1]  # regression: literal markup
     d, _ = read_design_csv(design)
     _, t = read_design_csv(out / "design.csv")
     theta = dict(zip(t.column("run_id"), t.numeric("theta_deg")))

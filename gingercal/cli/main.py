@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "gingercal.cli.validate",
     "gingercal.cli.optimise",
     "gingercal.cli.optimise_run",
+    "gingercal.cli.optimise_validate",
     "gingercal.cli.diagnose",
 ]
 

@@ -9,7 +9,7 @@ import typer
 
 from gingercal import api
 from gingercal.cli.console import console, err_console, note, table
-from gingercal.errors import InputError
+from gingercal.errors import ConvergenceError, InputError
 
 optimise_app = typer.Typer(help="Designs of experiments, response-surface fits and the numeric solve.",
                            no_args_is_help=True)
@@ -117,12 +117,51 @@ def fit(
     seed: int = typer.Option(0, "--seed", help="Seed of the search starts and the solution-set sample."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the gingercal.rsm_fit JSON here."),
     plots: Optional[Path] = typer.Option(None, "--plots", help="Write PNG plots into this folder."),
+    method: str = typer.Option("rsm", "--method", help="rsm (polynomial response surface with ANOVA) or gp "
+                               "(Gaussian-process surrogate; needs scikit-learn, the gp extra)."),
+    gp_kernel: str = typer.Option("matern52", "--gp-kernel", help="GP kernel: matern52, rbf or quadratic+matern52."),
 ) -> None:
-    """Fit summary, ANOVA, coefficients, reduced model, diagnostics; with a goal, the numeric solve."""
+    """Fit summary, ANOVA, coefficients, reduced model, diagnostics; with a goal, the numeric solve.
+
+    A target the model cannot reach inside the bounds exits with code 5 (after the tables and --json)."""
     names = [n.strip() for n in factors.split(",")]
     r = api.optimise_fit(results, names, response, model=model, alpha=alpha, levels=_ranges(levels, "--levels"),
                          target=target, minimise=minimise, maximise=maximise, bounds=_ranges(bounds, "--bounds"),
-                         solve_model=solve_model, starts=starts, seed=seed, json_path=json_path, plots_dir=plots)
+                         solve_model=solve_model, starts=starts, seed=seed, json_path=json_path, plots_dir=plots,
+                         method=method, gp_kernel=gp_kernel)
+    if method == "gp":
+        _print_gp(r)
+    else:
+        _print_rsm(r, response)
+    _print_solve(r, response, target)
+    if json_path is not None:
+        err_console.print(f"wrote {json_path}")
+    sv = r["solve"]
+    if sv is not None and not sv["feasible"]:
+        # the nearest point is in the tables and the JSON; the exit code says the target was not met
+        raise ConvergenceError(sv["message"])
+
+
+def _print_gp(r) -> None:
+    f, doc = r["fit"], r["document"]
+    g = doc["gp"]
+    console.print(table(f"Gaussian-process fit, {f.response} ({doc['n_runs']} runs)",
+                        ["kernel", "signal SD", "noise SD", "quadratic-trend SD", "log marginal likelihood",
+                         "LOO RMSE", "LOO Q²"],
+                        [[g["kernel_kind"], g["signal_sd"], g["noise_sd"], g["trend_sd"],
+                          g["log_marginal_likelihood"], g["loo_rmse"], g["loo_q2"]]], caption=g["kernel"]))
+    console.print(table("Length scales (coded units; the design box is 2 wide)", list(g["length_scales_coded"]),
+                        [list(g["length_scales_coded"].values())]))
+    d = doc["loo"]
+    console.print(table("Leave-one-out diagnostics (hyperparameters fixed)",
+                        ["run", "actual", "LOO predicted", "residual", "LOO SD", "standardised"],
+                        [[d["run_id"][i], d["actual"][i], d["predicted"][i], d["residual"][i], d["loo_sd"][i],
+                          d["studentised_external"][i]] for i in range(len(d["run_id"]))]))
+    for n in f.notes:
+        note(n)
+
+
+def _print_rsm(r, response: str) -> None:
     f, doc = r["fit"], r["document"]
     s = f.summary
     console.print(table(f"Fit summary: sequential model sum of squares [Type I], {response}",
@@ -161,16 +200,19 @@ def fit(
                           d["studentised_external"][i], d["cooks_distance"][i]] for i in range(len(d["run_id"]))]))
     for n in f.notes:
         note(n)
+
+
+def _print_solve(r, response: str, target) -> None:
+    f = r["fit"]
     sv = r["solve"]
     if sv is not None:
         sol = sv["solution"]
         title = "Recommended solution" if sv["feasible"] else "Target not reachable: nearest point"
-        console.print(table(f"{title} ({sv['model']} model)",
+        which = "GP" if f.order == "gp" else f"{sv['model']} model"
+        console.print(table(f"{title} ({which})",
                             [*f.names, "predicted", "95 % PI", "desirability", "sensitivity"],
                             [[*[sol["factors"][n] for n in f.names], sol["predicted"], sol["prediction_interval"],
                               sol["desirability"], sol["sensitivity"]]], caption=sv["rule"]))
-        if not sv["feasible"]:
-            note(sv["message"])
         n_sol = len(sv["solutions"])
         shown = f" ({n_sol})" if n_sol <= 10 else f": 10 of {n_sol} (all in --json)"
         console.print(table(f"Distinct solutions of the multi-start search{shown}",
@@ -179,10 +221,16 @@ def fit(
                              for x in sv["solutions"][:10]]))
         if sv.get("solution_set"):
             console.print(f"solution set: {sv['solution_set']['n']} points on {response} = {target:g} inside the bounds")
+        if sv.get("reachable") and sv["feasible"]:
+            lo, hi = sv["reachable"]
+            console.print(f"the {which} reaches {lo:.6g} to {hi:.6g} inside the bounds")
+        pl = sv.get("plausible")
+        if pl and sv["feasible"]:
+            rng = ", ".join(f"{n} {v[0]:.4g}…{v[1]:.4g}" for n, v in pl["factor_ranges"].items() if v)
+            console.print(f"parameter uncertainty: {100 * pl['fraction']:.3g} % of the bounds cannot be told from "
+                          f"the target by the model (T inside the 95 % CI of the mean)" + (f": {rng}" if rng else ""))
     for p in r["plots"]:
         err_console.print(f"wrote {p}")
-    if json_path is not None:
-        err_console.print(f"wrote {json_path}")
 
 
 def register(app: typer.Typer) -> None:

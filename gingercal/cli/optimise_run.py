@@ -84,7 +84,8 @@ def run(
     rows = []
     for x in r.runs:
         rows.append([x["run"], *(fmt(x["params"][n]) for n in names), x["seed"],
-                     f"[{_STYLE.get(x['status'], '')}]{x['status']}[/]", x["attempts"] or "",
+                     # table() escapes its cells (data, not markup): a style tag here printed literally
+                     x["status"], x["attempts"] or "",
                      fmt(x["response"]) if x["response"] is not None else "—"] + ([x["error"] or ""] if errors else []))
     console.print(table(f"Runs ({r.observable} → column {r.response_column})",
                         ["run", *names, "seed", "status", "attempts", r.observable] + (["error"] if errors else []),

@@ -181,25 +181,45 @@ def optimise_fit(
     seed: int = 0,
     json_path: str | os.PathLike | None = None,
     plots_dir: str | os.PathLike | None = None,
+    method: str = "rsm",
+    gp_kernel: str = "matern52",
 ) -> dict[str, Any]:
     """Fit, analyse and (with a goal) solve; optionally write the JSON and the PNG plots.
 
-    Returns ``{"fit": RsmFit, "document": the gingercal.rsm_fit dict, "solve": dict | None,
-    "plots": [paths]}``.
+    ``method``: ``rsm`` (polynomial response surface with ANOVA, the default) or ``gp``
+    (Gaussian-process surrogate, :mod:`gingercal.doe.gp`; ``model``, ``alpha`` and a
+    ``reduced`` solve model do not apply to it).
+
+    Returns ``{"fit": RsmFit | GpFit, "document": the gingercal.rsm_fit (or gingercal.gp_fit) dict,
+    "solve": dict | None, "plots": [paths]}``.  A target the model cannot reach inside the
+    bounds is not an error here: ``solve["feasible"]`` is False, with ``solve["message"]``
+    naming the reachable range (the CLI exits with ConvergenceError's code after writing the outputs).
     """
-    fit = fit_results(results, factors, response, model=model, alpha=alpha, levels=levels)
+    if method not in ("rsm", "gp"):
+        raise InputError(f"--method {method!r}: expected rsm or gp")
+    if method == "gp":
+        if model != "auto":
+            raise InputError(f"--model {model}: applies to --method rsm; a GP has no polynomial order")
+        if solve_model != "full":
+            raise InputError(f"--solve-model {solve_model}: applies to --method rsm; a GP has one model")
+        from gingercal.doe.gp import fit_gp, gp_json
+
+        fit = fit_gp(results, factors, response, levels=levels, kernel=gp_kernel, seed=seed)
+    else:
+        fit = fit_results(results, factors, response, model=model, alpha=alpha, levels=levels)
     goal = _parse_goal(target, minimise, maximise)
     solved = None
     if goal is not None:
         from gingercal.doe.solve import solve
 
         solved = solve(fit, goal, which=solve_model, bounds=bounds, starts=starts, seed=seed)
-    params = {"factors": list(factors), "response": response, "model": model, "alpha": alpha,
+    params = {"factors": list(factors), "response": response, "method": method, "model": model, "alpha": alpha,
               "levels": {k: list(v) for k, v in (levels or {}).items()}, "target": target,
               "minimise": minimise, "maximise": maximise,
               "bounds": {k: list(v) for k, v in (bounds or {}).items()}, "solve_model": solve_model,
-              "starts": starts, "seed": seed}
-    doc = fit_json(fit, provenance("optimise fit", inputs={"results": results}, parameters=params))
+              "starts": starts, "seed": seed, **({"gp_kernel": gp_kernel} if method == "gp" else {})}
+    prov = provenance("optimise fit", inputs={"results": results}, parameters=params)
+    doc = gp_json(fit, prov) if method == "gp" else fit_json(fit, prov)
     if solved is not None:
         doc["solve"] = {k: v for k, v in solved.items() if k not in ("solution", "solutions", "solution_set")}
         doc["solution"] = solved["solution"]

@@ -79,6 +79,77 @@ class RsmFit:
         return self.full if which == "full" else self.reduced
 
 
+@dataclass(frozen=True)
+class CodedTable:
+    """A results CSV read for fitting: factor columns coded, the response, the coding used.
+
+    ``x_actual``, ``x`` are (n, k) float64 actual and coded levels; ``y`` (n,) float64;
+    ``low``/``high`` (k,) float64 the actual levels coded −1/+1; ``coding_source`` per
+    factor ``"design file"``, ``"min/max"`` or ``"given"``.
+    """
+
+    path: Path
+    names: tuple[str, ...]
+    response: str
+    units: tuple[str, ...]
+    low: np.ndarray
+    high: np.ndarray
+    coding_source: tuple[str, ...]
+    run_ids: list[str]
+    x_actual: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+
+
+def read_coded(
+    path: str | os.PathLike,
+    factors: Sequence[str],
+    response: str,
+    levels: Mapping[str, tuple[float, float]] | None = None,
+) -> CodedTable:
+    """Read the factor and response columns of a results CSV and code the factors.
+
+    Coding: x_coded = (x − (low + high)/2) / ((high − low)/2) with low/high
+    from ``levels``, else the design file header, else the column's min/max.
+
+    Raises
+    ------
+    InputError
+        On a missing column, a missing or non-numeric value, a repeated or constant factor.
+    """
+    path = Path(path)
+    names = tuple(n.strip() for n in factors)
+    if not names or any(not n for n in names):
+        raise InputError(f"--factors {','.join(factors)!r}: expected comma-separated factor column names")
+    unique_names(names, "--factors")
+    if response in names:
+        raise InputError(f"--response {response!r} is also listed in --factors")
+    t = read_csv_table(path)
+    for n in (*names, response):
+        t.column(n)  # raises, naming the file and the columns it has
+    header_levels = t.factor_levels()
+    x_actual = np.column_stack([t.numeric(n) for n in names])
+    y = t.numeric(response)
+    run_ids = t.column("run_id") if "run_id" in t.columns else [str(i + 1) for i in range(len(y))]
+    low, high, src, units = [], [], [], []
+    for j, n in enumerate(names):
+        if levels and n in levels:
+            lo, hi = levels[n]
+            s, u = "given", header_levels.get(n, (0, 0, "1"))[2]
+        elif n in header_levels:
+            lo, hi, u = header_levels[n]
+            s = "design file"
+        else:
+            lo, hi, u = float(x_actual[:, j].min()), float(x_actual[:, j].max()), "1"
+            s = "min/max"
+        if not hi > lo:
+            raise InputError(f"{path}: column {n!r} is constant ({lo!r}); expected a factor that varies")
+        low.append(float(lo)); high.append(float(hi)); src.append(s); units.append(u)
+    low_a, high_a = np.array(low), np.array(high)
+    x = (x_actual - 0.5 * (low_a + high_a)) / (0.5 * (high_a - low_a))
+    return CodedTable(path, names, response, tuple(units), low_a, high_a, tuple(src), list(run_ids), x_actual, x, y)
+
+
 def fit_results(
     path: str | os.PathLike,
     factors: Sequence[str],
@@ -105,8 +176,7 @@ def fit_results(
     levels
         Optional name -> (low, high) coding that overrides the design file's.
 
-    Coding: x_coded = (x − (low + high)/2) / ((high − low)/2) with low/high
-    from ``levels``, else the design file header, else the column's min/max.
+    Coding: as :func:`read_coded`.
 
     Raises
     ------
@@ -114,38 +184,10 @@ def fit_results(
         On a missing column, a missing or non-numeric value, a constant
         factor, too few runs or a singular design for the model.
     """
-    path = Path(path)
-    names = tuple(n.strip() for n in factors)
-    if not names or any(not n for n in names):
-        raise InputError(f"--factors {','.join(factors)!r}: expected comma-separated factor column names")
-    unique_names(names, "--factors")
-    if response in names:
-        raise InputError(f"--response {response!r} is also listed in --factors")
     if model != "auto" and model not in ORDERS[1:]:
         raise InputError(f"--model {model!r}: expected auto, {', '.join(ORDERS[1:])}")
-    t = read_csv_table(path)
-    for n in (*names, response):
-        t.column(n)  # raises, naming the file and the columns it has
-    header_levels = t.factor_levels()
-    x_actual = np.column_stack([t.numeric(n) for n in names])
-    y = t.numeric(response)
-    run_ids = t.column("run_id") if "run_id" in t.columns else [str(i + 1) for i in range(len(y))]
-    low, high, src, units = [], [], [], []
-    for j, n in enumerate(names):
-        if levels and n in levels:
-            lo, hi = levels[n]
-            s, u = "given", header_levels.get(n, (0, 0, "1"))[2]
-        elif n in header_levels:
-            lo, hi, u = header_levels[n]
-            s = "design file"
-        else:
-            lo, hi, u = float(x_actual[:, j].min()), float(x_actual[:, j].max()), "1"
-            s = "min/max"
-        if not hi > lo:
-            raise InputError(f"{path}: column {n!r} is constant ({lo!r}); expected a factor that varies")
-        low.append(float(lo)); high.append(float(hi)); src.append(s); units.append(u)
-    low_a, high_a = np.array(low), np.array(high)
-    x = (x_actual - 0.5 * (low_a + high_a)) / (0.5 * (high_a - low_a))
+    ct = read_coded(path, factors, response, levels)
+    path, names, x, y, low_a, high_a = ct.path, ct.names, ct.x, ct.y, ct.low, ct.high
     summary = fit_summary(x, y)
     notes: list[str] = []
     order = model
@@ -166,7 +208,7 @@ def fit_results(
     lof = full.anova.get("lack_of_fit", {})
     if lof.get("p") is not None and lof["p"] < 0.05:
         notes.append(f"lack of fit of the {order} model is significant (p = {lof['p']:.4f})")
-    return RsmFit(path, names, response, tuple(units), low_a, high_a, tuple(src), list(run_ids), x_actual, x, y,
+    return RsmFit(path, names, response, ct.units, low_a, high_a, ct.coding_source, ct.run_ids, ct.x_actual, x, y,
                   summary, order, full, reduced, removed, float(alpha), notes)
 
 

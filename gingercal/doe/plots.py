@@ -94,7 +94,11 @@ def diagnostic_plots(fit: RsmFit, out_dir: Path, which: str = "full") -> list[Pa
     ax.scatter(d["actual"], d["predicted"], c="tab:blue", edgecolors="k")
     ax.set_xlabel(f"actual {fit.response}"); ax.set_ylabel(f"predicted {fit.response}")
     r2 = m.stats["r2"]
-    ax.set_title(f"Predicted vs actual ({which} {fit.order}, R² = {r2:.4f})")
+    if fit.order == "gp":  # a GP interpolates its runs: the honest check is leave-one-out
+        ax.set_ylabel(f"leave-one-out predicted {fit.response}")
+        ax.set_title(f"LOO predicted vs actual (GP, Q² = {r2:.4f})")
+    else:
+        ax.set_title(f"Predicted vs actual ({which} {fit.order}, R² = {r2:.4f})")
     paths = [_save(fig, out_dir / "predicted_vs_actual.png")]
     r = d["studentised_external"]
     ok = np.isfinite(r)

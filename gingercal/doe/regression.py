@@ -111,6 +111,16 @@ class ModelFit:
     def mse(self) -> float:
         return self.ls.sse / self.ls.df_resid if self.ls.df_resid > 0 else float("nan")
 
+    @property
+    def df_resid(self) -> int:
+        """Residual degrees of freedom, those of the t quantile of every interval."""
+        return self.ls.df_resid
+
+    @property
+    def noise_var(self) -> float:
+        """Variance of one new observation about the true mean: the residual mean square σ̂²."""
+        return self.mse
+
     def predict(self, x: np.ndarray) -> np.ndarray:
         """(m,) predictions at (m, k) coded points."""
         return model_matrix(np.atleast_2d(x), self.terms) @ self.ls.beta

@@ -271,11 +271,46 @@ def optimise_run(design: str | os.PathLike, out: str | os.PathLike, materials: s
         ``report.failed`` lists the runs that failed after their retries; the caller decides (the CLI exits with
         :class:`~gingercal.errors.BatchError`'s code). Whatever finished is in the CSV either way.
     """
-    from gingercal.scenes.runner import get_scene, read_scene_file
-
     design_path = Path(design)
     d, table = read_design_csv(design_path)
     column = _response_column(table, design_path, response)
+    names = [f.name for f in d.factors]
+    built, scene, observable, targets = prepare_task(names, materials, scene, clump, population, mapping, flank,
+                                                     scene_file, options, design_path)
+    task = built if task is None else task
+    # a row's values must be valid material values before anything runs
+    specs = specs_from_design(d, replicates, seed)
+    for s in specs:
+        if s.replicate == 1:
+            task.materials_for(s)
+    out = Path(out)
+    design_out = design_path if in_place else out / design_path.name
+    if not in_place and design_out.resolve() == design_path.resolve():
+        raise InputError(f"--out {out}: the filled copy would overwrite {design_path}; use --in-place for that")
+    root = out / RUNS_DIR
+    _check_batch_key(root, task)
+    report = run_batch(task, specs, root, retries=retries, scheduler=scheduler, cluster=cluster, workers=workers,
+                       progress=progress)
+    return _gather(design_path, design_out, column, observable, specs, root, report, scene, flank, replicates, seed,
+                   targets, options, materials, clump, population, scene_file)
+
+
+def prepare_task(names: Sequence[str], materials, scene: str | None, clump, population,
+                 mapping: Mapping[str, str] | None, flank: str, scene_file, options: Mapping[str, Any] | None,
+                 where: Any = "design") -> tuple[SceneTask, str, str, dict[str, tuple[str, str]]]:
+    """Check a batch's inputs once and build its :class:`SceneTask`.
+
+    Returns ``(task, scene, observable, targets)``: the scene name (from the scene file when ``scene`` is
+    None), the observable that is the response (repose: the angle of ``flank``; else the scene's primary),
+    and factor -> ``(section, property)``.
+
+    Raises
+    ------
+    InputError
+        On a bad flank, scene, missing file, both or neither of clump/population, or a factor without a target.
+    """
+    from gingercal.scenes.runner import get_scene, read_scene_file
+
     if flank not in REPOSE_RESPONSE:
         raise InputError(f"--flank {flank!r}: expected pooled, left or right")
     if scene is None:
@@ -295,27 +330,19 @@ def optimise_run(design: str | os.PathLike, out: str | os.PathLike, materials: s
                     (scene_file, "--scene-file")):
         if p is not None and not Path(p).is_file():
             raise InputError(f"{what} {p}: file not found")
-    names = [f.name for f in d.factors]
-    targets = factor_targets(names, mapping, design_path)
+    targets = factor_targets(names, mapping, where)
     read_materials(materials)  # a bad base file fails here, once, not in every run
     ab = lambda p: str(Path(p).resolve()) if p is not None else None  # noqa: E731
-    if task is None:
-        task = SceneTask(scene, ab(materials), ab(clump), ab(population),
-                         tuple((f, s, p) for f, (s, p) in targets.items()), observable, 1, ab(scene_file),
-                         tuple(sorted((options or {}).items())))
-    # a row's values must be valid material values before anything runs
-    specs = specs_from_design(d, replicates, seed)
-    for s in specs:
-        if s.replicate == 1:
-            task.materials_for(s)
-    out = Path(out)
-    design_out = design_path if in_place else out / design_path.name
-    if not in_place and design_out.resolve() == design_path.resolve():
-        raise InputError(f"--out {out}: the filled copy would overwrite {design_path}; use --in-place for that")
-    root = out / RUNS_DIR
-    _check_batch_key(root, task)
-    report = run_batch(task, specs, root, retries=retries, scheduler=scheduler, cluster=cluster, workers=workers,
-                       progress=progress)
+    task = SceneTask(scene, ab(materials), ab(clump), ab(population),
+                     tuple((f, s, p) for f, (s, p) in targets.items()), observable, 1, ab(scene_file),
+                     tuple(sorted((options or {}).items())))
+    return task, scene, observable, targets
+
+
+def _gather(design_path, design_out, column, observable, specs, root, report, scene, flank, replicates, seed,
+            targets, options, materials, clump, population, scene_file) -> OptimiseRun:
+    """Collect the finished runs into the response column, the run table and ``optimise_run.json``."""
+    out = root.parent
     vals: dict[str, list[float]] = {r: [] for r in dict.fromkeys(s.run_id for s in specs)}
     missing: dict[str, str] = {}
     unmeasured: dict[str, list[str]] = {}

@@ -108,6 +108,42 @@ def sensitivity(m: ModelFit, x: np.ndarray, delta: float) -> np.ndarray:
     return worst
 
 
+def reachable_range(m, box: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """The smallest and largest prediction of ``m`` inside ``box`` ((k, 2) coded bounds): L-BFGS-B from each
+    of the (s, k) starts ``x0`` (and the box's centre), both ways.  Returns ``(x_min, y_min, x_max, y_max)``."""
+    starts = np.vstack([x0, 0.5 * (box[:, 0] + box[:, 1])])
+    best = {}
+    for sgn in (1.0, -1.0):
+        def f(z, sgn=sgn):
+            return sgn * m.predict(z[None, :])[0], sgn * m.gradient(z[None, :])[0]
+        xs = []
+        for z0 in starts:
+            res = optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box)
+            xs.append(np.clip(res.x, box[:, 0], box[:, 1]))
+        xs = np.vstack([np.array(xs), starts])
+        ys = m.predict(xs)
+        i = int(np.argmin(sgn * ys))
+        best[sgn] = (xs[i], float(ys[i]))
+    return best[1.0][0], best[1.0][1], best[-1.0][0], best[-1.0][1]
+
+
+def plausible_region(fit, m, pts: np.ndarray, T: float) -> dict[str, Any]:
+    """The parameter uncertainty the model leaves: of the (s, k) coded points ``pts`` sampled uniformly in the
+    bounds, those where T lies inside the 95 % confidence interval of the model's mean, |ŷ − T| ≤ q · se(ŷ)
+    (q Student's t on the residual df, normal for a GP).
+
+    Returns ``{"fraction"`` (of the bounds' volume), ``"n"``, ``"n_sampled"``, ``"factor_ranges"`` (name ->
+    [min, max] over those points, actual units; None where there are none)``}``.
+    """
+    df = m.df_resid
+    q = stats.norm.ppf(0.5 + CONFIDENCE_LEVEL / 2) if not np.isfinite(df) else stats.t.ppf(0.5 + CONFIDENCE_LEVEL / 2, df)
+    ok = np.abs(m.predict(pts) - T) <= q * m.prediction_se(pts)
+    a = fit.to_actual(pts[ok])
+    return {"fraction": float(ok.mean()), "n": int(ok.sum()), "n_sampled": int(len(pts)),
+            "factor_ranges": {n: ([float(a[:, j].min()), float(a[:, j].max())] if len(a) else None)
+                              for j, n in enumerate(fit.names)}}
+
+
 def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tuple[float, float]] | None = None,
           starts: int = 64, seed: int = 0, set_size: int = 2000, perturbation: float = 0.025) -> dict[str, Any]:
     """Solve the fitted model for a goal inside the bounds.
@@ -134,10 +170,16 @@ def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tup
     -------
     dict
         ``feasible``, ``solution`` ({factors, coded, predicted, prediction_interval,
-        desirability, sensitivity}), ``solutions`` (distinct optima of the multi-start
-        search), ``solution_set`` ({coded, actual, predicted, sensitivity} lists; target
-        goals only), ``rule`` (how the recommended point was chosen) and, when the target is
-        out of reach, ``nearest``.
+        confidence_interval, prediction_se, prediction_se_new, desirability, sensitivity}),
+        ``solutions`` (distinct optima of the multi-start search), ``solution_set`` ({coded,
+        actual, predicted, sensitivity, prediction_se, prediction_se_new} lists; target goals
+        only), ``rule`` (how the recommended point was chosen), ``reachable`` ([min, max] of the
+        model inside the bounds; target goals), ``plausible`` (:func:`plausible_region`: where
+        the model cannot tell the target from its mean; target goals with a set) and, when the target is out of reach,
+        ``nearest`` and a one-line ``message``.
+
+    ``fit`` may also be a :class:`gingercal.doe.gp.GpFit`: the solve asks of the model only
+    ``predict``, ``gradient``, ``prediction_se`` and ``df_resid``.
 
     The recommended point of a target goal is the point of the solution set
     (and of the search's optima) reaching the target with the smallest
@@ -184,7 +226,7 @@ def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tup
     def describe(z: np.ndarray) -> dict[str, Any]:
         z = np.atleast_2d(z)
         yh = float(m.predict(z)[0])
-        df = m.ls.df_resid
+        df = m.df_resid
         tq = stats.t.ppf(0.5 + CONFIDENCE_LEVEL / 2, df)
         se_new = float(m.prediction_se(z, new_observation=True)[0])
         se_mean = float(m.prediction_se(z)[0])
@@ -195,6 +237,8 @@ def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tup
             "predicted": yh,
             "prediction_interval": [yh - tq * se_new, yh + tq * se_new],
             "confidence_interval": [yh - tq * se_mean, yh + tq * se_mean],
+            "prediction_se": se_mean,
+            "prediction_se_new": se_new,
             "desirability": float(desirability(np.array([yh]), goal, L, U)[0]),
             "sensitivity": float(sensitivity(m, z, delta)[0]),
         }
@@ -216,6 +260,9 @@ def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tup
         "bounds": {n: [float(lo), float(hi)] for n, lo, hi in zip(fit.names, fit.to_actual(box[:, 0]),
                                                                     fit.to_actual(box[:, 1]))},
         "starts": starts, "seed": seed, "perturbation": perturbation,
+        # what a later step needs to rebuild any interval: the t quantile's df (None: ∞, normal) and σ² of one
+        # new observation (prediction_se_new² = prediction_se² + noise_var)
+        "interval_df": m.df_resid if np.isfinite(m.df_resid) else None, "noise_var": float(m.noise_var),
         "solutions": solutions,
     }
     if goal.kind != "target":
@@ -224,22 +271,43 @@ def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tup
                    rule="the multi-start optimum with the highest desirability")
         return out
     reach = np.abs(yf - T) <= tol
+    x_lo, y_lo, x_hi, y_hi = reachable_range(m, box, x0[: min(len(x0), 16)])
+    if yf.min() < y_lo:
+        x_lo, y_lo = found[int(np.argmin(yf))], float(yf.min())
+    if yf.max() > y_hi:
+        x_hi, y_hi = found[int(np.argmax(yf))], float(yf.max())
+    out["reachable"] = [y_lo, y_hi]
+    if not reach.any() and y_lo <= T <= y_hi:
+        # the search missed a target inside the range: the segment between the extremes crosses ŷ = T
+        # (the box is convex, ŷ continuous), so bisect along it
+        seg = lambda t: float(m.predict((x_lo + t * (x_hi - x_lo))[None, :])[0]) - T  # noqa: E731
+        t = optimize.brentq(seg, 0.0, 1.0, xtol=1e-14) if seg(0.0) * seg(1.0) < 0 else (0.0 if seg(0.0) == 0 else 1.0)
+        found = np.vstack([found, x_lo + t * (x_hi - x_lo)])
+        yf = m.predict(found)
+        reach = np.abs(yf - T) <= tol
     if not reach.any():
-        nearest = found[int(np.argmin(np.abs(yf - T)))]
+        # the nearest reachable value is an extreme of the model over the box
+        cands = np.vstack([found, x_lo, x_hi])
+        nearest = cands[int(np.argmin(np.abs(m.predict(cands) - T)))]
         nd = describe(nearest)
+        at = ", ".join(f"{n}={v:.4g}" for n, v in nd["factors"].items())
         out.update(feasible=False, nearest=nd, solution=nd, solution_set=None,
                    rule="target not reachable inside the bounds: the point whose prediction is nearest the target",
-                   message=(f"target {T:g} is outside what the model reaches inside the bounds "
-                            f"(nearest predicted {nd['predicted']:.6g})"))
+                   message=(f"target {T:g} is outside what the model reaches inside the bounds, "
+                            f"{y_lo:.6g} to {y_hi:.6g} (nearest: {at} predicts {nd['predicted']:.6g}); "
+                            "give a target in that range or widen --bounds"))
         return out
     pts = found[reach]
     if set_size > 0:
         sob = qmc.Sobol(d=k, scramble=True, rng=np.random.default_rng(seed)).random_base2(int(np.ceil(np.log2(set_size))))
-        cand = _project(m, box[:, 0] + sob * (box[:, 1] - box[:, 0]), T, box)
+        box_pts = box[:, 0] + sob * (box[:, 1] - box[:, 0])
+        out["plausible"] = plausible_region(fit, m, box_pts, T)
+        cand = _project(m, box_pts, T, box)
         ok = np.abs(m.predict(cand) - T) <= tol
         pts = np.vstack([pts, cand[ok]])
     s = sensitivity(m, pts, delta)
     se = m.prediction_se(pts)
+    se_new = m.prediction_se(pts, new_observation=True)
     best = pts[np.lexsort((se, s))[0]]
     out.update(
         feasible=True,
@@ -253,6 +321,8 @@ def solve(fit: RsmFit, goal: Goal, which: str = "full", bounds: Mapping[str, tup
             "actual": fit.to_actual(pts).tolist(),
             "predicted": m.predict(pts).tolist(),
             "sensitivity": s.tolist(),
+            "prediction_se": se.tolist(),
+            "prediction_se_new": se_new.tolist(),
         },
     )
     return out
