@@ -3,28 +3,16 @@
 from __future__ import annotations
 
 import json
-import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from gingercal.io.atomic import read_json
-from gingercal.io.clump import Clump, write_clump
 from gingercal.io.provenance import sha256_file
+from helpers import sphere_clump
 
 RHO = 1094.7
 
-
-def sphere_clump(path: Path, R: float = 0.02) -> Path:
-    """A clump file of one solid sphere (mass and inertia of the sphere)."""
-    v = 4 / 3 * math.pi * R ** 3
-    m = v * RHO
-    c = Clump(centres=np.zeros((1, 3)), radii=np.array([R]), mass=m, inertia_principal=np.full(3, 0.4 * m * R * R),
-              volume=v, density=RHO, rotation_from_mesh=np.eye(3), translation_from_mesh=np.zeros(3),
-              com_mesh=np.zeros(3), dimensions=np.full(3, 2 * R), name="sphere", method={"name": "test"})
-    write_clump(path, c)
-    return path
 
 
 @pytest.fixture
