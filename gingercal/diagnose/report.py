@@ -48,7 +48,7 @@ def gap_chart(diag, path: Path) -> Path:
     ax.set_yticklabels(labels, fontsize=8)
     ax.invert_yaxis()
     ax.axvline(0, color="k", lw=0.8)
-    ax.set_xlabel("standardised gap z = (simulated - measured) / combined SE (clipped at 30)")
+    ax.set_xlabel("z = (simulated - measured) / combined SE (clipped at ±30)")
     ax.set_title("Gap per statistic ([H] = held out)")
     ax.legend(fontsize=7, loc="lower right")
     if ranking:
@@ -60,12 +60,13 @@ def gap_chart(diag, path: Path) -> Path:
         err = np.vstack([np.nan_to_num(sc - lo), np.nan_to_num(hi - sc)])
         bx.barh(yy, sc, xerr=np.maximum(err, 0), color="tab:green", alpha=0.7, capsize=3)
         for k, r in enumerate(ranking):
-            bx.text(0, k, f"  P(best) {r['p_best']:.2f}", va="center", fontsize=7)
+            bx.annotate(f"P(best) {r['p_best']:.2f}", (0, k), xytext=(4, 9), textcoords="offset points",
+                        fontsize=7, va="bottom")
         bx.set_yticks(yy)
         bx.set_yticklabels(names, fontsize=8)
         bx.invert_yaxis()
         bx.axvline(0, color="k", lw=0.8)
-        bx.set_xlabel("score: chi-square improvement (held-out + penalised calibration), 90 % bootstrap interval")
+        bx.set_xlabel("score (chi-square gain), 90 % bootstrap interval")
         bx.set_title("Ranking of the candidate effects")
     else:
         bx.text(0.5, 0.5, "no effect examined", ha="center", transform=bx.transAxes)
