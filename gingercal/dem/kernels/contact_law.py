@@ -30,6 +30,24 @@ CDT, CDT_LIGGGHTS, EPSD = 0, 1, 2
 
 
 @njit(**NJIT)
+def rotate_into_plane(x0, x1, x2, nx, ny, nz):
+    """The tangential history (x0, x1, x2) rotated into the plane normal to unit n, keeping its length."""
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
+    if old2 > 0.0:
+        xn = x0 * nx + x1 * ny + x2 * nz
+        x0 -= xn * nx
+        x1 -= xn * ny
+        x2 -= xn * nz
+        new2 = x0 * x0 + x1 * x1 + x2 * x2
+        if new2 > 0.0 and xn != 0.0:
+            s = math.sqrt(old2 / new2)
+            x0 *= s
+            x1 *= s
+            x2 *= s
+    return x0, x1, x2
+
+
+@njit(**NJIT)
 def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip, dt, x0, x1, x2):
     """Contact force on body i of a contact with overlap ``delta``.
 
@@ -75,19 +93,7 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip,
     tx = vx - vn * nx
     ty = vy - vn * ny
     tz = vz - vn * nz
-    # rotate the history into the current tangent plane, keeping its length
-    old2 = x0 * x0 + x1 * x1 + x2 * x2
-    if old2 > 0.0:
-        xn = x0 * nx + x1 * ny + x2 * nz
-        x0 -= xn * nx
-        x1 -= xn * ny
-        x2 -= xn * nz
-        new2 = x0 * x0 + x1 * x1 + x2 * x2
-        if new2 > 0.0 and xn != 0.0:
-            s = math.sqrt(old2 / new2)
-            x0 *= s
-            x1 *= s
-            x2 *= s
+    x0, x1, x2 = rotate_into_plane(x0, x1, x2, nx, ny, nz)
     p0 = x0
     p1 = x1
     p2 = x2
@@ -151,18 +157,7 @@ def anisotropy_factor(nx, ny, nz, vx, vy, vz, dt, x0, x1, x2, kappa, aix, aiy, a
     tx = vx - vn * nx
     ty = vy - vn * ny
     tz = vz - vn * nz
-    old2 = x0 * x0 + x1 * x1 + x2 * x2
-    if old2 > 0.0:
-        xn = x0 * nx + x1 * ny + x2 * nz
-        x0 -= xn * nx
-        x1 -= xn * ny
-        x2 -= xn * nz
-        new2 = x0 * x0 + x1 * x1 + x2 * x2
-        if new2 > 0.0 and xn != 0.0:
-            s = math.sqrt(old2 / new2)
-            x0 *= s
-            x1 *= s
-            x2 *= s
+    x0, x1, x2 = rotate_into_plane(x0, x1, x2, nx, ny, nz)
     x0 += tx * dt
     x1 += ty * dt
     x2 += tz * dt
