@@ -80,6 +80,8 @@ _LAZY: dict[str, tuple[str, str]] = {
     "PipelineResult": ("gingercal.pipeline", "PipelineResult"),
     "read_manifest": ("gingercal.pipeline", "read_manifest"),
     "run_pipeline": ("gingercal.pipeline", "run_pipeline"),
+    "PipelineError": ("gingercal.pipeline", "PipelineError"),
+    "PIPELINE_STEPS": ("gingercal.pipeline", "STEP_NAMES"),
     # --- optimise (designs, response-surface fit with ANOVA, numeric solve) -------------------
     "DesignResult": ("gingercal.doe.commands", "DesignResult"),
     "optimise_design": ("gingercal.doe.commands", "optimise_design"),

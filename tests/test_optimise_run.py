@@ -244,3 +244,26 @@ def test_dask_worker_killed_mid_batch_loses_nothing_and_the_batch_completes(tmp_
     r = box["r"]
     assert r.report.ok and len(r.responses) == 4
     assert done and {q: (q.stat().st_mtime_ns, q.read_bytes()) for q in done} == done
+
+
+def test_measure_positions_takes_the_angle_from_the_particle_positions(tmp_path, cli, setup):
+    from gingercal.doe.scene_task import prepare_task
+
+    design, mats, clump = setup
+    task, scene, observable, _ = prepare_task(["e1", "f3"], mats, "repose", clump, None, None, "left", None, None,
+                                              measure="positions")
+    assert (scene, observable) == ("repose", "angle_positions_left_deg")
+    with pytest.raises(InputError, match="--measure 'photo': expected image or positions"):
+        prepare_task(["e1", "f3"], mats, "repose", clump, None, None, "pooled", None, None, measure="photo")
+    with pytest.raises(InputError, match="only the repose scene has a choice of measure"):
+        prepare_task(["e1"], mats, "drop", clump, None, None, "pooled", None, None, measure="positions")
+    r = _run(cli, design, mats, clump, tmp_path / "out", "--measure", "positions")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    doc = read_json(tmp_path / "out" / "optimise_run.json")
+    assert doc["observable"] == "angle_positions_deg"
+    got = {rid: v["mean"] if isinstance(v, dict) else v for rid, v in doc["responses"].items()}
+    assert got
+    for run in doc["runs"]:
+        res = read_json(tmp_path / "out" / "runs" / run["run"] / "result.json")["result"]
+        if run["run_id"] in got:
+            assert res["observables"]["angle_positions_deg"] == pytest.approx(got[run["run_id"]])

@@ -104,18 +104,7 @@ def fill(
         ))
     for p in run.written:
         err_console.print(f"wrote {p}")
-    emit_json(json_path, {
-        "format": "gingercal.fill_result", "format_version": 1,
-        "output": str(run.output), "population": run.population,
-        "density": run.density, "density_source": run.density_source,
-        "clumps": [{"name": r.clump.name, "mesh": r.clump.mesh, "spheres": r.clump.n_spheres,
-                    "method": r.clump.method, "dimensions": r.clump.dimensions,
-                    "end_sizes": r.clump.metrics.get("end_sizes"), "mass": r.clump.mass,
-                    "metrics": r.clump.metrics} for r in run.results],
-        "failures": run.failures, "pareto": run.pareto_rows,
-        "written": [str(p) for p in run.written],
-        "provenance": run.results[0].clump.provenance,
-    })
+    emit_json(json_path, run.to_json())
     if run.failures:
         raise BatchError(f"{len(run.failures)} of {len(run.failures) + len(run.results)} meshes failed; "
                              f"the others were filled and written to {run.output}")

@@ -57,6 +57,9 @@ def run(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786)."),
     cluster: Optional[str] = typer.Option(None, "--cluster", help="local:N: start a local Dask cluster of N workers."),
     flank: str = typer.Option("pooled", "--flank", help="Repose response: pooled (both flanks), left or right."),
+    measure: str = typer.Option("image", "--measure", help="Repose response measured on the rendered view (image, "
+                                "as the lab's photo) or on the particle positions (positions: more robust for "
+                                "small piles)."),
     response: Optional[str] = typer.Option(None, "--response", help="Response column to fill (default: the design's one)."),
     scene_file: Optional[Path] = typer.Option(None, "--scene-file", help="Scene TOML: options and engine settings."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="Scene option KEY=VALUE (TOML literal), over the scene file."),
@@ -75,7 +78,8 @@ def run(
                 bar.console.print(f"[{_STYLE.get(status, '')}]{folder}: {status}[/]")
 
         r = api.optimise_run(design, out, materials, scene=scene or (None if scene_file else "repose"), clump=clump, population=population,
-                             mapping=_maps(map_), replicates=replicates, seed=seed, flank=flank, response=response,
+                             mapping=_maps(map_), replicates=replicates, seed=seed, flank=flank,
+                             measure=measure, response=response,
                              scene_file=scene_file, options=_sets(set_) or None, workers=workers,
                              scheduler=scheduler, cluster=cluster, retries=retries, in_place=in_place,
                              progress=progress)

@@ -36,6 +36,9 @@ def validate(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786)."),
     cluster: Optional[str] = typer.Option(None, "--cluster", help="local:N: start a local Dask cluster of N workers."),
     flank: str = typer.Option("pooled", "--flank", help="Repose response: pooled (both flanks), left or right."),
+    measure: str = typer.Option("image", "--measure", help="Repose response measured on the rendered view (image, "
+                                "as the lab's photo) or on the particle positions (positions: more robust for "
+                                "small piles)."),
     scene_file: Optional[Path] = typer.Option(None, "--scene-file", help="Scene TOML: options and engine settings."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help="Scene option KEY=VALUE (TOML literal), over the scene file."),
     retries: int = typer.Option(2, "--retries", help="Extra attempts for a failed or lost run."),
@@ -53,7 +56,7 @@ def validate(
 
         r = api.optimise_validate(fit_json, out, materials, scene=scene or (None if scene_file else "repose"),
                                   clump=clump, population=population, mapping=_maps(map_), replicates=replicates,
-                                  points=points, seed=seed, flank=flank, scene_file=scene_file,
+                                  points=points, seed=seed, flank=flank, measure=measure, scene_file=scene_file,
                                   options=_sets(set_) or None, workers=workers, scheduler=scheduler, cluster=cluster,
                                   retries=retries, design_replicates=design_replicates, progress=progress)
     names = list(r.points[0]["factors"]) if r.points else []

@@ -42,6 +42,11 @@ DEFAULT_MAP = {
 
 #: The result field of each scene that is the response; for repose also per flank.
 REPOSE_RESPONSE = {"pooled": "angle_image_deg", "left": "angle_image_left_deg", "right": "angle_image_right_deg"}
+#: The same from the particle positions (surface profiles over several azimuths) instead of the rendered view:
+#: ``measure="positions"`` (more robust for small, lumpy piles; not the lab's photo method).
+REPOSE_POSITIONS_RESPONSE = {"pooled": "angle_positions_deg", "left": "angle_positions_left_deg",
+                             "right": "angle_positions_right_deg"}
+REPOSE_MEASURES = {"image": REPOSE_RESPONSE, "positions": REPOSE_POSITIONS_RESPONSE}
 
 #: Folder under the output folder that holds one folder per run.
 RUNS_DIR = "runs"
@@ -236,7 +241,7 @@ def optimise_run(design: str | os.PathLike, out: str | os.PathLike, materials: s
                  scene_file: str | os.PathLike | None = None, options: Mapping[str, Any] | None = None,
                  workers: int | None = None, scheduler: str | None = None, cluster: str | None = None,
                  retries: int = 2, in_place: bool = False, progress: Callable[[str, str, int, int], None] | None = None,
-                 task: SceneTask | None = None) -> OptimiseRun:
+                 task: SceneTask | None = None, measure: str = "image") -> OptimiseRun:
     """The ``gingercal optimise run`` step: simulate every design row (and replicate), fill the response column.
 
     Parameters
@@ -257,6 +262,9 @@ def optimise_run(design: str | os.PathLike, out: str | os.PathLike, materials: s
         Runs per row; seeds as :func:`~gingercal.doe.batch.specs_from_design` (base ``seed``).
     flank : str
         ``pooled`` (both flanks, default), ``left`` or ``right`` (repose only).
+    measure : str
+        Repose only: ``image`` (the rendered frontal view, as the lab's photo; default) or ``positions`` (the
+        pile's surface profiles from the particle positions, over several azimuths).
     response : str, optional
         Response column; default the design's single declared response.
     workers, scheduler, cluster, retries
@@ -276,7 +284,7 @@ def optimise_run(design: str | os.PathLike, out: str | os.PathLike, materials: s
     column = _response_column(table, design_path, response)
     names = [f.name for f in d.factors]
     built, scene, observable, targets = prepare_task(names, materials, scene, clump, population, mapping, flank,
-                                                     scene_file, options, design_path)
+                                                     scene_file, options, design_path, measure)
     task = built if task is None else task
     # a row's values must be valid material values before anything runs
     specs = specs_from_design(d, replicates, seed)
@@ -297,7 +305,7 @@ def optimise_run(design: str | os.PathLike, out: str | os.PathLike, materials: s
 
 def prepare_task(names: Sequence[str], materials, scene: str | None, clump, population,
                  mapping: Mapping[str, str] | None, flank: str, scene_file, options: Mapping[str, Any] | None,
-                 where: Any = "design") -> tuple[SceneTask, str, str, dict[str, tuple[str, str]]]:
+                 where: Any = "design", measure: str = "image") -> tuple[SceneTask, str, str, dict[str, tuple[str, str]]]:
     """Check a batch's inputs once and build its :class:`SceneTask`.
 
     Returns ``(task, scene, observable, targets)``: the scene name (from the scene file when ``scene`` is
@@ -313,13 +321,17 @@ def prepare_task(names: Sequence[str], materials, scene: str | None, clump, popu
 
     if flank not in REPOSE_RESPONSE:
         raise InputError(f"--flank {flank!r}: expected pooled, left or right")
+    if measure not in REPOSE_MEASURES:
+        raise InputError(f"--measure {measure!r}: expected image or positions")
     if scene is None:
         if scene_file is None:
             raise InputError("optimise run: name a scene (--scene repose) or give --scene-file")
         scene = read_scene_file(scene_file)[0]
     module, _ = get_scene(scene)
     if scene == "repose":
-        observable = REPOSE_RESPONSE[flank]
+        observable = REPOSE_MEASURES[measure][flank]
+    elif measure != "image":
+        raise InputError(f"--measure {measure}: only the repose scene has a choice of measure")
     elif flank != "pooled":
         raise InputError(f"--flank {flank}: only the repose scene has flanks; {scene} gives {module.PRIMARY}")
     else:

@@ -64,19 +64,22 @@ class Validation:
     summary_path: Path
     plot_path: Path | None
     provenance: dict = field(default_factory=dict)
+    target_reachable: bool = True
 
     def to_json(self) -> dict[str, Any]:
         r = self.report
         return {"format": FORMAT, "format_version": FORMAT_VERSION, "target": self.target,
-                "observable": self.observable, "confidence_level": CONFIDENCE_LEVEL, "points": self.points,
+                "observable": self.observable, "target_reachable": self.target_reachable,
+                "confidence_level": CONFIDENCE_LEVEL, "points": self.points,
                 "all_inside_prediction_interval": all(p["inside_pi"] for p in self.points if p["inside_pi"] is not None),
                 "finished": r.finished, "skipped": r.skipped, "retried": r.retried, "failed": r.failed,
                 "wall_s": r.wall_s, "plot": str(self.plot_path) if self.plot_path else None,
                 "provenance": self.provenance}
 
 
-def read_fit_document(path: str | os.PathLike) -> dict[str, Any]:
-    """Read an ``optimise fit --json`` document that holds a solve.
+def read_fit_document(path: str | os.PathLike, nearest: bool = False) -> dict[str, Any]:
+    """Read an ``optimise fit --json`` document that holds a solve (``nearest``: also one whose target was out
+    of reach, whose solution is then the nearest point).
 
     Raises
     ------
@@ -98,7 +101,7 @@ def read_fit_document(path: str | os.PathLike) -> dict[str, Any]:
     if "prediction_se" not in doc["solution"] or doc["solve"].get("noise_var") is None:
         raise InputError(f"{path}: the solve has no prediction standard errors or residual variance (an older "
                          "gingercal, or a model without residual degrees of freedom); refit with this version")
-    if doc.get("feasible") is False:
+    if doc.get("feasible") is False and not nearest:
         raise InputError(f"{path}: the fit's target was not reachable ({doc['solve'].get('message', '')}); "
                          "nothing to validate")
     return doc
@@ -168,7 +171,7 @@ def optimise_validate(fit_json: str | os.PathLike, out: str | os.PathLike, mater
                       workers: int | None = None, scheduler: str | None = None, cluster: str | None = None,
                       retries: int = 2, design_replicates: int = 1,
                       progress: Callable[[str, str, int, int], None] | None = None, task: SceneTask | None = None,
-                      plot: bool = True) -> Validation:
+                      plot: bool = True, nearest: bool = False, measure: str = "image") -> Validation:
     """The ``gingercal optimise validate`` step: simulate the solve's points and compare with the prediction.
 
     Parameters
@@ -189,6 +192,11 @@ def optimise_validate(fit_json: str | os.PathLike, out: str | os.PathLike, mater
         observations in the prediction interval.
     workers, scheduler, cluster, retries
         As :func:`~gingercal.doe.batch.run_batch`; a rerun skips finished runs.
+    measure : str
+        Repose: ``image`` or ``positions``, as :func:`~gingercal.doe.scene_task.optimise_run` (give the design's).
+    nearest : bool
+        Accept a fit whose target was out of reach and validate its nearest point (``target_reachable``
+        is then False in the result); by default such a fit is refused.
 
     Returns
     -------
@@ -204,11 +212,11 @@ def optimise_validate(fit_json: str | os.PathLike, out: str | os.PathLike, mater
     if design_replicates < 1:
         raise InputError(f"--design-replicates {design_replicates}: expected ≥ 1")
     fit_json = Path(fit_json)
-    doc = read_fit_document(fit_json)
+    doc = read_fit_document(fit_json, nearest)
     names = [f["name"] for f in doc["factors"]]
     pts = pick_points(doc, points)
     built, scene, observable, targets = prepare_task(names, materials, scene, clump, population, mapping, flank,
-                                                     scene_file, options, fit_json)
+                                                     scene_file, options, fit_json, measure)
     task = built if task is None else task
     specs = [RunSpec(p.label, dict(p.factors), seed=seed + 1000 * rep + SEED_OFFSET + i + 1, replicate=rep)
              for rep in range(1, replicates + 1) for i, p in enumerate(pts)]
@@ -264,7 +272,8 @@ def optimise_validate(fit_json: str | os.PathLike, out: str | os.PathLike, mater
                        "points": points, "seed": seed, "design_replicates": design_replicates,
                        "map": {f: f"{s}.{p}" for f, (s, p) in targets.items()}, "options": dict(options or {}),
                        "method": doc.get("method", "rsm"), "runs_folder": str(root)})
-    res = Validation(rows, report, target, observable, out / "optimise_validate.json", None, prov)
+    res = Validation(rows, report, target, observable, out / "optimise_validate.json", None, prov,
+                     target_reachable=doc.get("feasible") is not False)
     if plot and any(r["simulated_mean"] is not None for r in rows):
         res.plot_path = validation_plot(rows, target, doc.get("response", observable), out / PLOT_FILE)
     write_json(res.summary_path, res.to_json())

@@ -48,6 +48,21 @@ class FillRun:
     written: list[Path] = field(default_factory=list)
     size_distribution: dict | None = None
 
+    def to_json(self) -> dict:
+        """The ``gingercal.fill_result`` document (``gingercal fill --json``)."""
+        return {
+            "format": "gingercal.fill_result", "format_version": 1,
+            "output": str(self.output), "population": self.population,
+            "density": self.density, "density_source": self.density_source,
+            "clumps": [{"name": r.clump.name, "mesh": r.clump.mesh, "spheres": r.clump.n_spheres,
+                        "method": r.clump.method, "dimensions": r.clump.dimensions,
+                        "end_sizes": r.clump.metrics.get("end_sizes"), "mass": r.clump.mass,
+                        "metrics": r.clump.metrics} for r in self.results],
+            "failures": self.failures, "pareto": self.pareto_rows,
+            "written": [str(p) for p in self.written],
+            "provenance": self.results[0].clump.provenance if self.results else None,
+        }
+
 
 def resolve_density(density: float | None, materials: str | os.PathLike | None) -> tuple[float, str]:
     """Density (kg/m^3) and where it came from: ``--density``, ``--materials`` or the default material."""
