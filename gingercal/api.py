@@ -257,6 +257,13 @@ _LAZY: dict[str, tuple[str, str]] = {
     "build_bed": ("gingercal.scenes.bed", "build_bed"),
     "half_piece": ("gingercal.scenes.bed", "half_piece"),
     "particle_particle_materials": ("gingercal.scenes.bed", "particle_particle_materials"),
+    # --- optimise search --method gp (issue 7, H6): GP sequential design towards a target
+    # optimise_search(out, factors, target, materials, clump=|population=, budget=, tol=, ...) -> SearchResult;
+    # sequential_search(task, factors, target, out, ...) drives any batch task (FunctionTask: a Python function).
+    "optimise_search": ("gingercal.doe.sequential", "optimise_search"),
+    "sequential_search": ("gingercal.doe.sequential", "sequential_search"),
+    "FunctionTask": ("gingercal.doe.sequential", "FunctionTask"),
+    "SearchResult": ("gingercal.doe.sequential", "SearchResult"),
 }
 
 

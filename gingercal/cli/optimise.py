@@ -235,3 +235,7 @@ def _print_solve(r, response: str, target) -> None:
 
 def register(app: typer.Typer) -> None:
     app.add_typer(optimise_app, name="optimise")
+    # `optimise search` (GP sequential design) is its own module; it adds its command to optimise_app
+    from gingercal.cli import optimise_sequential
+
+    optimise_sequential.register(app)
