@@ -218,3 +218,39 @@ def test_main_job_report_renders_in_chromium(tmp_path):
     for section in ("Materials", "Steepest ascent", "Box–Behnken design", "Response surface", "Validation",
                     "Sim-to-real gap"):
         assert section in dom
+
+
+SEARCH = """
+[scene]
+cylinder_diameter = 0.07
+cylinder_height = 0.12
+count = 100
+image_width = 480
+image_height = 360
+fill_time_max = 1.0
+pile_time_max = 1.5
+
+[search]
+factors = { e1 = [0.3, 0.6], f3 = [0.4, 0.8], f4 = [0.2, 0.6] }
+budget = 10
+tol = 3.0
+replicates = 2
+"""
+
+
+@pytest.mark.slow
+def test_gp_search_step_feeds_the_final_materials(lab, tmp_path):
+    shutil.copytree(lab, tmp_path / "lab")
+    (tmp_path / "lab" / "lab.toml").write_text(LAB + SEARCH)
+    out = tmp_path / "out"
+    r = run_pipeline(tmp_path / "lab" / "lab.toml", out)
+    assert "search" in r.ran
+    res = r.records["search"].result
+    assert res["simulations"] <= 10 and res["status"] in ("converged", "budget", "unreachable")
+    from gingercal.io.materials import read_materials
+
+    pp = read_materials(out / "materials.toml").contact("particle-particle")
+    if res["recommended"]:
+        assert pp.restitution.value == pytest.approx(res["recommended"]["factors"]["e1"])
+        assert pp.restitution.command == "pipeline search"
+    assert "## GP sequential design" in (out / "report.md").read_text()

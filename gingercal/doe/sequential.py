@@ -799,6 +799,7 @@ def optimise_search(
     options: Mapping[str, Any] | None = None,
     method: str = "gp",
     task: Callable[[RunSpec, Path], dict] | None = None,
+    measure: str = "image",
     **search: Any,
 ) -> SearchResult:
     """The ``gingercal optimise search`` step: :func:`sequential_search` on a scene's simulations.
@@ -811,7 +812,7 @@ def optimise_search(
         The search box; each factor needs a materials target (``mapping`` over ``optimise run``'s defaults e1, f3, f4).
     target : float
         The measured response to reach (repose: the angle, degrees).
-    materials, scene, clump, population, mapping, flank, scene_file, options
+    materials, scene, clump, population, mapping, flank, scene_file, options, measure
         As :func:`gingercal.doe.scene_task.optimise_run`.
     method : str
         ``gp`` (the only sequential method).
@@ -828,7 +829,7 @@ def optimise_search(
                          "optimise design, run and fit")
     names = [f.name for f in factors]
     built, scene, observable, targets = prepare_task(names, materials, scene, clump, population, mapping, flank,
-                                                     scene_file, options, "optimise search")
+                                                     scene_file, options, "optimise search", measure)
     for f in factors:  # the box's corners must be valid material values before anything runs
         for v in (f.low, f.high):
             built.materials_for(RunSpec("check", {g.name: (v if g is f else g.low) for g in factors}))

@@ -122,9 +122,28 @@ def _num_class(v: Any) -> str:
     return ' class="n"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
 
 
+#: Figures larger than this are embedded as a JPEG at most EMBED_WIDTH px wide (photo overlays, renders), so
+#: that the page stays a few MB; plots below it are embedded as they are.
+EMBED_MAX_BYTES = 400_000
+EMBED_WIDTH = 1400
+
+
 def _img_src(path: Path) -> str:
+    data = path.read_bytes()
     mime = "image/png" if path.suffix.lower() == ".png" else "image/jpeg"
-    return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+    if len(data) > EMBED_MAX_BYTES:
+        import cv2
+        import numpy as np
+
+        im = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        if im is not None:
+            if im.shape[1] > EMBED_WIDTH:
+                im = cv2.resize(im, (EMBED_WIDTH, round(im.shape[0] * EMBED_WIDTH / im.shape[1])),
+                                interpolation=cv2.INTER_AREA)
+            ok, buf = cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 88])
+            if ok:
+                data, mime = buf.tobytes(), "image/jpeg"
+    return f"data:{mime};base64," + base64.b64encode(data).decode("ascii")
 
 
 def to_html(doc: Document) -> str:

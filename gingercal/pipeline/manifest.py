@@ -29,6 +29,8 @@ whole schema; in short::
     steps = 6
     [bbd]                             # Box-Behnken around the path's best step
     centre_points = 5
+    [search]                          # or beside them: the GP sequential design
+    factors = { e1 = "pp-restitution", f3 = "pp-sliding", f4 = "pp-rolling" }
     [fit]                             # response surface (or GP), ANOVA, solve
     [validate]                        # simulate the solution again
     [diagnose]                        # the sim-to-real gap
@@ -120,6 +122,17 @@ class AscentSection:
 
 
 @dataclass(frozen=True)
+class SearchSection:
+    """``[search]``: the GP sequential design (``gingercal optimise search --method gp``) over the same factors."""
+
+    factors: dict[str, Any]
+    budget: int = 30
+    tol: float | None = None
+    replicates: int = 3
+    initial: int | None = None
+
+
+@dataclass(frozen=True)
 class BbdSection:
     centre_points: int = 5
     replicates: int = 1
@@ -175,6 +188,7 @@ class Manifest:
     repose_image: ReposeImageSection | None = None
     scene: SceneSection | None = None
     ascent: AscentSection | None = None
+    search: SearchSection | None = None
     bbd: BbdSection | None = None
     fit: FitSection | None = None
     validate: ValidateSection | None = None
@@ -359,26 +373,41 @@ def _parse_scene(path: Path, raw: Any) -> dict[str, Any]:
     return {"scene": SceneSection(raw, sf, flank, measure)}
 
 
-def _parse_ascent(path: Path, raw: Any) -> dict[str, Any]:
-    raw = _table(path, "ascent", raw, ["factors", "steps", "replicates"])
-    factors = raw.get("factors")
+def _factors(path: Path, where: str, factors: Any) -> dict[str, Any]:
+    """``factor = [low, high]`` or ``factor = "pp-TEST"`` (that bench test's per-repeat range)."""
     if not isinstance(factors, dict) or not factors:
-        raise _fail(path, "ascent.factors must be a table: factor = [low, high] or the pp bench test "
+        raise _fail(path, f"{where} must be a table: factor = [low, high] or the pp bench test "
                           f"({', '.join(RANGE_TESTS)}) whose repeats' range bounds it")
     out: dict[str, Any] = {}
     for name, v in factors.items():
-        where = f"ascent.factors.{name}"
+        w = f"{where}.{name}"
         if isinstance(v, str):
-            out[name] = _choice(path, where, v, tuple(RANGE_TESTS))
+            out[name] = _choice(path, w, v, tuple(RANGE_TESTS))
         elif (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
                                                           for x in v) and v[0] < v[1]):
             out[name] = (float(v[0]), float(v[1]))
         else:
-            raise _fail(path, f"{where} must be [low, high] with low < high, or a pp bench test name; found {v!r}")
+            raise _fail(path, f"{w} must be [low, high] with low < high, or a pp bench test name; found {v!r}")
+    return out
+
+
+def _parse_ascent(path: Path, raw: Any) -> dict[str, Any]:
+    raw = _table(path, "ascent", raw, ["factors", "steps", "replicates"])
+    out = _factors(path, "ascent.factors", raw.get("factors"))
     if not 3 <= len(out) <= 7:
         raise _fail(path, f"ascent.factors has {len(out)} factor(s); a Box-Behnken design needs 3 to 7")
     return {"ascent": AscentSection(out, _int(path, "ascent.steps", raw.get("steps", 6), 3, 20),
                                     _int(path, "ascent.replicates", raw.get("replicates", 1), 1, 10))}
+
+
+def _parse_search(path: Path, raw: Any) -> dict[str, Any]:
+    raw = _table(path, "search", raw, ["method", "factors", "budget", "tol", "replicates", "initial"])
+    _choice(path, "search.method", raw.get("method", "gp"), ("gp",))
+    return {"search": SearchSection(
+        _factors(path, "search.factors", raw.get("factors")), _int(path, "search.budget", raw.get("budget", 30), 4),
+        _num(path, "search.tol", raw["tol"], 0.0, 90.0) if "tol" in raw else None,
+        _int(path, "search.replicates", raw.get("replicates", 3), 1, 30),
+        _int(path, "search.initial", raw["initial"], 2) if "initial" in raw else None)}
 
 
 def _parse_bbd(path: Path, raw: Any) -> dict[str, Any]:
@@ -439,6 +468,7 @@ SECTIONS: dict[str, Callable[[Path, Any], dict[str, Any]]] = {
     "repose_image": _parse_repose_image,
     "scene": _parse_scene,
     "ascent": _parse_ascent,
+    "search": _parse_search,
     "bbd": _parse_bbd,
     "fit": _parse_fit,
     "validate": _parse_validate,
@@ -450,6 +480,7 @@ SECTIONS: dict[str, Callable[[Path, Any], dict[str, Any]]] = {
 NEEDS = {
     "check": ("fill",),
     "ascent": ("fill", "scene"),
+    "search": ("fill", "scene"),
     "bbd": ("ascent",),
     "fit": ("bbd",),
     "validate": ("fit",),
@@ -489,15 +520,18 @@ def read_manifest(path: str | os.PathLike) -> Manifest:
             if missing:
                 raise _fail(path, f"[{name}] needs [{'], ['.join(missing)}] too")
     m = Manifest(path=path, **fields)
-    if m.ascent is not None:
-        for f, v in m.ascent.factors.items():
+    for sec, name in ((m.ascent, "ascent"), (m.search, "search")):
+        for f, v in (sec.factors.items() if sec is not None else ()):
             if isinstance(v, str) and m.bench_step(v) is None:
-                raise _fail(path, f"ascent.factors.{f} = {v!r} takes its range from the bench test {v}, "
+                raise _fail(path, f"{name}.factors.{f} = {v!r} takes its range from the bench test {v}, "
                                   f"but there is no [bench.{v}]")
     if m.check is not None:
         missing = [t for t in m.check.tests if m.bench_step(t) is None]
         if missing:
             raise _fail(path, f"check.tests names {', '.join(missing)} without its [bench.{missing[0]}]")
+    if m.search is not None and m.repose_image is None and (m.fit is None or m.fit.target == "photos"):
+        raise _fail(path, "[search] aims at the photos' angle, but there is no [repose_image]; add the photos or "
+                          "give [fit] target = ANGLE_DEG")
     if m.fit is not None and m.fit.target == "photos" and m.repose_image is None:
         raise _fail(path, "fit.target is 'photos' (the default) but there is no [repose_image]; add the photos "
                           "or give fit.target = ANGLE_DEG")

@@ -47,6 +47,8 @@ def origin(command: str) -> str:
         return "bench: " + command.split()[1]
     if command == "pipeline fit":
         return "repose solve"
+    if command == "pipeline search":
+        return "GP search"
     return command
 
 
@@ -103,6 +105,8 @@ def build(ctx, statuses) -> Document:
         _fit(doc, ctx)
     if "validate" in rec:
         _validate(doc, ctx)
+    if "search" in rec:
+        _search(doc, ctx)
     if "diagnose" in rec:
         _diagnose(doc, ctx)
     doc.add(Heading("Steps of this run"), Table(
@@ -215,7 +219,7 @@ def _check(doc: Document, ctx) -> None:
     inv = []
     for t, v in c["inverse"].items():
         if "failed" in v:
-            inv.append((t, "–", "–", "–", "–", "not found: " + v["failed"][:140]))
+            inv.append((t, "–", "–", "–", "–", "not found: " + v["failed"]))
         else:
             inv.append((t, v["property"], v["bench_value"], v["value"], _ci(v["ci95"]),
                         f"simulated {cell(v['simulated'])} vs bench {cell(v['target'])} ({v['trials']} trials)"
@@ -293,7 +297,9 @@ def _fit(doc: Document, ctx) -> None:
     doc.add(Heading("Response surface"))
     model = fit.get("reduced_model") if fit.get("solve_model") == "reduced" else fit.get("full_model")
     if model:
-        doc.add(Para(f"Model: {model.get('order', fit.get('model', ''))} in coded units; R² {cell(model.get('r2'))}, "
+        which = "reduced" if fit.get("solve_model") == "reduced" else "full"
+        doc.add(Para(f"Model: {which} {fit.get('model_order', '')} in coded units (the fit summary suggested "
+                     f"{fit.get('suggested_order', '–')}); R² {cell(model.get('r2'))}, "
                      f"adjusted R² {cell(model.get('adj_r2'))}, predicted R² {cell(model.get('pred_r2'))}, adequate "
                      f"precision {cell(model.get('adeq_precision'))}, CV {cell(model.get('cv_percent'))} %."))
         an = model.get("anova") or {}
@@ -342,6 +348,28 @@ def _validate(doc: Document, ctx) -> None:
                        "validated point; the line is the target.", 560))
 
 
+def _search(doc: Document, ctx) -> None:
+    r = ctx.records["search"].result
+    rec = r.get("recommended") or {}
+    doc.add(Heading("GP sequential design"), Para(
+        f"A Gaussian-process surrogate chose each next batch of simulations by the expected improvement towards "
+        f"{r['target_deg']:.2f}° (tolerance {cell(r['tol'])}°): {r['simulations']} of {r['budget']} simulations, "
+        f"status {r['status']} ({r['message']})."
+        + (" Recommended point: " + ", ".join(f"{k} = {v:.4g}" for k, v in rec["factors"].items())
+           + f", simulated {cell(rec.get('mean'))}° over {rec.get('n')} run(s)." if rec.get("factors") else "")))
+    unc = r.get("uncertainty") or {}
+    per = unc.get("factors") if isinstance(unc, dict) else None
+    if isinstance(per, dict):
+        doc.add(Table(("factor", "consistent range", "weighted 95 %"),
+                      rows([(k, _ci(v.get("consistent_range")), _ci(v.get("weighted_ci95")))
+                            for k, v in per.items()]),
+                      "The parameter uncertainty the search leaves: the factor values whose GP prediction is within "
+                      "the tolerance of the target with probability >= 0.5."))
+    if "plot" in ctx.records["search"].outputs:
+        doc.add(Figure(ctx.file("search", "plot"), "GP mean over the top two factors, the simulated points in "
+                       "order, and the set consistent with the target.", 560))
+
+
 def _diagnose(doc: Document, ctx) -> None:
     rec = ctx.records["diagnose"]
     doc.add(Heading("Sim-to-real gap"))
@@ -375,7 +403,7 @@ def _diagnose(doc: Document, ctx) -> None:
                          + "; ".join(str(t.get("test") or t.get("scene")) for t in tests[:2]) + "."))
     if "chart" in rec.outputs:
         doc.add(Figure(ctx.file("diagnose", "chart"), "Gap per observation for the baseline and each candidate "
-                       "effect; ranking with its uncertainty.", 640))
+                       "effect; ranking with its uncertainty."))
     if "report" in rec.outputs:
         doc.add(Para(f"The diagnosis' own report: {rec.outputs['report']}."))
 

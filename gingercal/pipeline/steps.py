@@ -304,9 +304,9 @@ def _repose_run(ctx: Context, d: Path):
 # -- design steps -------------------------------------------------------------------------------------------
 
 
-def _factor_ranges(ctx: Context) -> dict[str, tuple[float, float]]:
+def _factor_ranges(ctx: Context, section: str = "ascent") -> dict[str, tuple[float, float]]:
     out = {}
-    for name, v in ctx.manifest.ascent.factors.items():
+    for name, v in getattr(ctx.manifest, section).factors.items():
         if isinstance(v, str):
             p = ctx.result(f"bench.{v}")["parameters"][RANGE_TESTS[v]]
             out[name] = (round(p["min"], 3), round(p["max"], 3))
@@ -445,6 +445,29 @@ def _validate_run(ctx: Context, d: Path):
                      "n_points": len(r.points)}
 
 
+def _search_run(ctx: Context, d: Path):
+    from gingercal.doe.factors import make_factor
+    from gingercal.doe.sequential import optimise_search
+
+    se = ctx.manifest.search
+    s = ctx.manifest.scene
+    target = _target(ctx)
+    ranges = _factor_ranges(ctx, "search")
+    b = ctx.batch()
+    r = optimise_search(d, [make_factor(n, lo, hi) for n, (lo, hi) in ranges.items()], target, _sim_materials(ctx),
+                        scene="repose", clump=ctx.file("fill", "clump"), flank=s.flank, measure=s.measure,
+                        scene_file=s.scene_file, options=s.options, budget=se.budget, replicates=se.replicates,
+                        seed=ctx.manifest.seed, **({"tol": se.tol} if se.tol is not None else {}),
+                        **({"initial": se.initial} if se.initial is not None else {}),
+                        workers=b["workers"], scheduler=b["scheduler"], cluster=b["cluster"], retries=b["retries"])
+    outputs = {name: p for name, p in (("json", r.summary_path), ("csv", r.csv_path), ("plot", r.plot_path))
+               if p is not None and Path(p).is_file()}
+    return outputs, {"status": r.status, "message": r.message, "target_deg": target, "tol": r.tol,
+                     "simulations": r.n_simulations, "budget": r.budget, "recommended": r.recommended,
+                     "uncertainty": {k: v for k, v in (r.uncertainty or {}).items() if k != "coded"},
+                     "factors": {n: list(v) for n, v in ranges.items()}}
+
+
 # -- the final materials file ------------------------------------------------------------------------------
 
 
@@ -452,8 +475,8 @@ def _final_run(ctx: Context, d: Path):
     m = read_materials(_sim_materials(ctx))
     pp = [t for t in RANGE_TESTS if ctx.manifest.bench_step(t) is not None]
     notes = []
-    if "fit" in ctx.records:
-        fit = ctx.result("fit")
+    if "fit" in ctx.records or "search" in ctx.records:
+        fit = ctx.result("fit") if "fit" in ctx.records else _search_as_fit(ctx.result("search"))
         sol = fit.get("solution")
         if not sol:
             raise InputError(f"the fit gives no solution for {fit['target_deg']:.2f} deg (see "
@@ -462,7 +485,8 @@ def _final_run(ctx: Context, d: Path):
                 "the NEAREST point: the target is out of the model's reach inside the design box")
         from gingercal.doe.scene_task import DEFAULT_MAP
 
-        fit_json = ctx.file("fit", "json")
+        step = "fit" if "fit" in ctx.records else "search"
+        fit_json = ctx.file(step, "json")
         updates = []
         for name, value in sol["factors"].items():
             target = DEFAULT_MAP.get(name)
@@ -470,7 +494,7 @@ def _final_run(ctx: Context, d: Path):
                 continue
             section, prop = target.rsplit(".", 1)
             updates.append(Update(section, prop, Value(
-                value=float(value), command="pipeline fit", created=ctx.records["fit"].finished,
+                value=float(value), command=f"pipeline {step}", created=ctx.records[step].finished,
                 source=f"response-surface solve for the angle of repose {fit['target_deg']:.2f} deg "
                        f"({fit['method']}); {what}",
                 input=str(fit_json), input_sha256=sha256_file(fit_json), gingercal_version=__version__,
@@ -486,10 +510,19 @@ def _final_run(ctx: Context, d: Path):
     return {"materials": p}, {"changes": notes}
 
 
+def _search_as_fit(r: dict) -> dict:
+    """The GP search's outcome in the fit result's terms (its recommended point is simulated, not predicted)."""
+    rec = r.get("recommended")
+    return {"target_deg": r["target_deg"], "method": "gp sequential design", "reachable": r["status"] == "converged",
+            "solution": {"factors": rec["factors"]} if rec else None}
+
+
 def _final_inputs(ctx: Context) -> dict[str, Any]:
     d: dict[str, Any] = {"materials": _sim_materials(ctx)}
     if "fit" in ctx.records:
         d["fit"] = ctx.file("fit", "json")
+    elif "search" in ctx.records:
+        d["search"] = ctx.file("search", "json")
     else:
         d.update({f"csv_{t}": ctx.manifest.bench_step(t).csv for t in RANGE_TESTS if ctx.manifest.bench_step(t)})
     return d
@@ -584,6 +617,11 @@ STEPS: tuple[Step, ...] = (
          lambda ctx: {**_sim_inputs(ctx), "fit": ctx.file("fit", "json")},
          lambda ctx: {**dataclasses.asdict(ctx.manifest.validate), **_scene_settings(ctx),
                       "design_replicates": ctx.manifest.bbd.replicates}, _validate_run),
+    Step("search", "search", "search", lambda m: m.search is not None,
+         lambda ctx: {**_sim_inputs(ctx), **_target_inputs(ctx)},
+         lambda ctx: {**{k: v for k, v in dataclasses.asdict(ctx.manifest.search).items() if k != "factors"},
+                      "factors": {n: list(v) for n, v in _factor_ranges(ctx, "search").items()},
+                      **_scene_settings(ctx), "target": _target(ctx)}, _search_run),
     Step("final-materials", "final-materials", "materials", lambda m: True, _final_inputs, _none, _final_run),
     Step("diagnose", "diagnose", "diagnose", lambda m: m.diagnose is not None, _diagnose_inputs,
          _diagnose_settings, _diagnose_run),
