@@ -30,12 +30,17 @@ sys.path.insert(0, str(ROOT))
 from gingercal.diagnose.run import DiagnoseOptions, diagnose  # noqa: E402
 from gingercal.diagnose.twin import make_twin  # noqa: E402
 
-#: effect -> hidden strength (each chosen to give a standardised baseline gap of at least 3 on some test)
+#: effect -> hidden strength, each chosen to move some observed mean by >= 3 SE of the bench mean (30 repeats) against
+#: the baseline with common random numbers (the sensitivity check of docs/diagnose.md, "Twin strengths"):
+#: resolution 40 and rolling_model 0.30 moved no mean by more than 1.7 and 2.7 SE, so the bench piece is made
+#: bumpier than the model (a 12-sphere fill; drop_900 +10 SE expected, between the 8- and 17-sphere levels' +17
+#: and +6) and the rolling spring-dashpot nearly undamped (0.1; roll_45_downhill +6.6 SE at 0.05);
+#: population acts on spreads, not means: at its bound 0.30 no mean moves by more than 1.9 SE (roll_45_downhill)
 STRENGTHS = {
-    "population": 0.20,
-    "resolution": 40.0,
+    "population": 0.30,
+    "resolution": 12.0,
     "speed_restitution": 0.15,
-    "rolling_model": 0.30,
+    "rolling_model": 0.10,
     "anisotropic_friction": 1.3,
     "cohesion": 1.0e4,
 }
@@ -56,18 +61,20 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
     zmax = max(abs(r["z_measured"]) for r in doc["gap_budget"] if r["kind"] == "mean")
     ranks = [r["effect"] for r in doc["ranking"]]
     row = {"case": case, "effect": name, "strength": strength, "max_z_measured": zmax,
-           "verdict": doc["verdict"]["kind"], "top": ranks[0] if ranks else None, "rank": None,
-           "estimate": None, "ci95": None, "inside": None, "reduction_pred": None, "reduction_sim": None,
+           "verdict": doc["verdict"]["kind"], "p_gap": doc["gap_test"]["p"], "p_lrt": doc["gap_test"]["p_lrt"],
+           "p_fit": doc["gap_test"]["p_fit"], "lrt_best": doc["gap_test"]["best"], "top": ranks[0] if ranks else None, "rank": None,
+           "estimate": None, "ci95": None, "inside": None, "reduction_pred": None, "reduction_sim": None, "reduction_over_refit": None,
            "p_best": None, "twin_s": t1 - t0, "diagnose_s": t2 - t1,
            "simulations": doc["cost"]["simulations_run"], "reused": doc["cost"]["simulations_reused"]}
     if name in ranks:
         r = doc["ranking"][ranks.index(name)]
         row.update(rank=ranks.index(name) + 1, estimate=r["estimate"], ci95=r["ci95"],
-                   inside=bool(r["ci95"][0] <= strength <= r["ci95"][1]), reduction_pred=r["holdout_gap_reduction"],
+                   inside=bool(r["ci95"][0] <= strength <= r["ci95"][1]), reduction_pred=r["holdout_gap_reduction_predicted"],
                    p_best=r["p_best"])
         v = doc["verification"].get(name)
         if v is not None:
             row["reduction_sim"] = v["holdout_gap_reduction"]
+        row["reduction_over_refit"] = r.get("holdout_gap_reduction_over_refit")
     return row
 
 
@@ -107,8 +114,8 @@ def main() -> None:
         row = run_case(case.strip(), a.out, cache, template, opts, a.workers)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    cols = ["case", "strength", "max_z_measured", "verdict", "top", "rank", "estimate", "ci95", "inside",
-            "reduction_pred", "reduction_sim", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
+    cols = ["case", "strength", "max_z_measured", "p_gap", "verdict", "top", "rank", "estimate", "ci95", "inside",
+            "reduction_pred", "reduction_sim", "reduction_over_refit", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
     print()
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))

@@ -15,7 +15,7 @@ import pytest
 from gingercal.diagnose import analysis as A
 from gingercal.diagnose.effects import LIBRARY
 from gingercal.diagnose.run import DiagnoseOptions, diagnose, extra_test_menu, make_plan
-from gingercal.diagnose.study import read_study
+from gingercal.diagnose.study import read_study, write_study
 from gingercal.diagnose.twin import make_twin
 from gingercal.errors import FileFormatError, InputError
 from helpers import sphere_clump
@@ -24,9 +24,16 @@ RHO = 1100.0
 
 
 
-def drop_template(tmp_path, cli) -> object:
+def drop_template(tmp_path, cli=None) -> object:
     mats = tmp_path / "materials.toml"
-    assert cli("materials", "init", mats).exit_code == 0
+    if cli is None:
+        from typer.testing import CliRunner
+
+        from gingercal.cli.main import app
+
+        assert CliRunner().invoke(app, ["materials", "init", str(mats)]).exit_code == 0
+    else:
+        assert cli("materials", "init", mats).exit_code == 0
     sphere_clump(tmp_path / "s.clump.json", R=0.015, rho=RHO)
     obs = []
     for name, h, role in (("drop_150", 0.15, "calibration"), ("drop_500", 0.5, "calibration"),
@@ -91,6 +98,35 @@ def test_study_reads_a_bench_csv_with_units(tmp_path, cli, samples):
     assert o["restitution"].measured.mean == pytest.approx(0.0386, abs=1e-6)  # mm -> m
     assert o["restitution"].measured.noise_sd == pytest.approx(0.001)
     assert o["sliding"].measured.mean == pytest.approx(25.75, abs=1e-9)
+
+
+def test_refit_prior_is_the_calibration_ci(tmp_path, cli):
+    # prior SD = (high - low) / (2 · 1.96) from the study's refit_ci95, else the materials' ci95, else
+    # refit_prior × value (0.25 × 0.439 = 0.10975)
+    from gingercal.diagnose.model import refit_prior_sd
+
+    drop_template(tmp_path, cli)
+    assert refit_prior_sd(read_study(tmp_path / "t.toml"))["particle-steel.restitution"][0] == pytest.approx(0.10975)
+    mats = tmp_path / "materials.toml"
+    m = mats.read_text()
+    m = m.replace("[contacts.particle-steel.restitution]\nvalue = 0.439\n",
+                  "[contacts.particle-steel.restitution]\nvalue = 0.439\nci95 = [0.429, 0.449]\n")
+    assert "ci95" in m
+    mats.write_text(m)
+    sd, src = refit_prior_sd(read_study(tmp_path / "t.toml"))["particle-steel.restitution"]
+    assert sd == pytest.approx(0.02 / 3.919928, rel=1e-6) and src == "materials ci95"
+    text = (tmp_path / "t.toml").read_text()
+    p = tmp_path / "ci.toml"
+    p.write_text(text.replace("[simulation]", '[simulation]\nrefit_ci95 = { "particle-steel.restitution" = [0.40, 0.44] }'))
+    st = read_study(p)
+    assert refit_prior_sd(st)["particle-steel.restitution"] == (pytest.approx(0.04 / 3.919928, rel=1e-6),
+                                                                "study refit_ci95")
+    assert read_study(write_study(tmp_path / "w.toml", st)).refit_ci95 == st.refit_ci95
+    for bad, msg in (('{ "particle-steel.restitution" = [0.44, 0.40] }', "low < high"),
+                     ('{ "particle-steel.sliding_friction" = [0.4, 0.5] }', "not in simulation.refit")):
+        p.write_text(text.replace("[simulation]", f"[simulation]\nrefit_ci95 = {bad}"))
+        with pytest.raises(FileFormatError, match=msg):
+            read_study(p)
 
 
 def test_cli_reports_a_bad_study_in_one_line(tmp_path, cli):
@@ -161,29 +197,62 @@ def test_every_effect_has_bounds_and_a_story():
 
 
 # -- reduced twins --------------------------------------------------------------------------------
+# slow (about 40 s each alone, 100 s on a loaded machine): they share one template and one run cache, so the
+# baseline, sensitivity and candidate runs (the same for every twin of the template) are made once
 
 
-def _twin_and_diagnose(tmp_path, cli, effect, strength, seed=0):
-    t = drop_template(tmp_path, cli)
-    r = make_twin(t, tmp_path / "twin", effect, strength, seed=seed, repeats=30, noise=0.02,
-                  cache=tmp_path / "cache", workers=0)
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory):
+    root = tmp_path_factory.mktemp("diagnose_shared")
+    return drop_template(root), root / "cache"
+
+
+def _twin_and_diagnose(tmp_path, shared, effect, strength, seed=0):
+    t, cache = shared
+    r = make_twin(t, tmp_path / "twin", effect, strength, seed=seed, repeats=30, noise=0.02, cache=cache, workers=0)
     d = diagnose(r["study"], tmp_path / "diag", DiagnoseOptions(effects=("speed_restitution", "cohesion"), levels=4,
                                                                 bootstrap=60, verify=1, extra_tests=False),
-                 cache=tmp_path / "cache", workers=0)
+                 cache=cache, workers=0)
     return d, r["answer_key"]
 
 
+def test_gap_test_is_a_nested_likelihood_ratio_on_the_means():
+    # two mean statistics y = θ + 2 s and y = θ - s (θ0 = 1 re-fitted, prior SD 0.01; σ = 0.01) and a third
+    # statistic, not a mean, far off. Bench (1.6, 0.7): s = 0.3 fits exactly (χ² 0); at s = 0 the re-fit takes
+    # Δθ = 0.1 (minimising (0.6 - Δθ)² + (0.3 + Δθ)² + Δθ²) and leaves χ² = (0.5² + 0.4² + 0.1²) / 0.01² = 4200:
+    # Δχ² = 4200 (to 1 %: the surface's own SE 1e-4 is 1 % of σ).
+    u = np.linspace(0, 1, 4)
+    Y = np.column_stack([2 * u + 1.0, -u + 1.0, 0 * u + 5.0])
+    SE = np.full_like(Y, 1e-4)
+    lin = A.Linearisation(np.array([1.0, 1.0, 5.0]), np.full(3, 1e-4), np.ones((3, 1)), np.zeros((3, 1)),
+                          np.array([1.0]), np.array([0.01]), np.array([-5.0]), np.array([5.0]))
+    sig = np.full(3, 0.01)
+    means = np.array([True, True, False])
+    sf = {"x": A.Surface.fit(u, Y, SE)}
+    g = A.gap_test(np.array([1.6, 0.7, 9.0]), sig, means, lin, sf, {"x": 0.0})
+    assert g.n == 2 and g.best == "x"
+    assert g.delta["x"] == pytest.approx(4200, rel=0.01)
+    assert g.chi2_base == pytest.approx(4200, rel=0.01) and g.p < 1e-100
+    # a null bench (1.005, 0.995): χ² at s = 0 is (0.5² + 0.5²) = 0.5, the most any s can take off; the third
+    # statistic, 400 σ off, is not a mean and is not tested
+    g0 = A.gap_test(np.array([1.005, 0.995, 9.0]), sig, means, lin, sf, {"x": 0.0})
+    assert g0.chi2_base == pytest.approx(0.5, rel=0.01) and g0.delta["x"] <= 0.5 + 1e-9
+    assert g0.p_fit > 0.7 and g0.p > 0.5, g0.to_json()
+
+
+@pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")
-def test_null_twin_reports_no_significant_gap(tmp_path, cli):
-    d, _ = _twin_and_diagnose(tmp_path, cli, "none", None)
+def test_null_twin_reports_no_significant_gap(tmp_path, shared):
+    d, _ = _twin_and_diagnose(tmp_path, shared, "none", None)
     assert d.verdict["kind"] == "no_significant_gap", d.verdict["text"]
     assert (tmp_path / "diag" / "gap.png").stat().st_size > 10_000
     assert "No significant gap" in (tmp_path / "diag" / "report.md").read_text()
 
 
+@pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")
-def test_speed_twin_names_the_withheld_effect_and_its_strength(tmp_path, cli):
-    d, key = _twin_and_diagnose(tmp_path, cli, "speed_restitution", 0.15)
+def test_speed_twin_names_the_withheld_effect_and_its_strength(tmp_path, shared):
+    d, key = _twin_and_diagnose(tmp_path, shared, "speed_restitution", 0.15)
     top = d.doc["ranking"][0]
     assert d.verdict["kind"] == "explained", d.verdict["text"]
     assert top["effect"] == "speed_restitution"
@@ -193,15 +262,17 @@ def test_speed_twin_names_the_withheld_effect_and_its_strength(tmp_path, cli):
     assert doc["provenance"]["inputs"]
 
 
+@pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")
-def test_cohesion_twin_names_cohesion(tmp_path, cli):
-    d, key = _twin_and_diagnose(tmp_path, cli, "cohesion", 3.0e4)
+def test_cohesion_twin_names_cohesion(tmp_path, shared):
+    d, key = _twin_and_diagnose(tmp_path, shared, "cohesion", 3.0e4)
     top = d.doc["ranking"][0]
     assert top["effect"] == "cohesion", d.verdict["text"]
     assert top["ci95"][0] <= 3.0e4 <= top["ci95"][1], top
     assert top["holdout_gap_reduction"] >= 0.7
 
 
+@pytest.mark.slow
 def test_cli_twin_then_run_writes_every_output(tmp_path, cli):
     drop_template(tmp_path, cli)
     r = cli("diagnose", "twin", "--template", tmp_path / "t.toml", "--effect", "none", "--seed", "3", "--out",

@@ -62,10 +62,11 @@ def run_cmd(
     console.print(table("Where: the gap budget (baseline = the calibrated model)",
                         ["statistic", "role", "measured", "simulated", "gap", "gap %", "z", "share"], rows))
     rows = [[k, r["effect"], f"{fmt(r['estimate'])} [{fmt(r['ci95'][0])}, {fmt(r['ci95'][1])}]", fmt(r["score"]),
-             f"[{fmt(r['score_ci90'][0])}, {fmt(r['score_ci90'][1])}]", fmt(r["p_best"]), fmt(r["p_fit"]),
+             f"[{fmt(r['score_ci90'][0])}, {fmt(r['score_ci90'][1])}]", fmt(r["p_best"]), fmt(r["delta_chi2_means"]),
+             fmt(r["p_fit"]),
              fmt(100 * r["holdout_gap_reduction"])] for k, r in enumerate(doc["ranking"], start=1)]
     console.print(table("Which: the candidate effects",
-                        ["rank", "effect", "estimate [95 % CI]", "score", "90 % CI", "P(best)", "fit p",
+                        ["rank", "effect", "estimate [95 % CI]", "score", "90 % CI", "P(best)", "Δχ² (means)", "fit p",
                          "held-out gap reduction %"], rows))
     for e, why in doc["unavailable_effects"].items():
         note(f"not examined: {why}")

@@ -40,7 +40,7 @@ class StatDef:
 
 
 def repeat_stats(values: np.ndarray, rng: np.random.Generator, b: int = STAT_BOOTSTRAP) -> dict[str, float]:
-    """Mean, SD and their bootstrap standard errors of the finite ``values``."""
+    """Mean, SD and their standard errors (SD/√n; bootstrap for the SD) of the finite ``values``."""
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     n = v.size
@@ -50,7 +50,9 @@ def repeat_stats(values: np.ndarray, rng: np.random.Generator, b: int = STAT_BOO
         return {"n": 1, "mean": float(v[0]), "se_mean": math.nan, "sd": math.nan, "se_sd": math.nan}
     idx = rng.integers(0, n, size=(b, n))
     bs = v[idx]
-    return {"n": int(n), "mean": float(v.mean()), "se_mean": float(bs.mean(axis=1).std(ddof=1)),
+    # the SE of the mean is the normal-theory SD / sqrt(n): the bootstrap's is low by sqrt((n - 1) / n) and, from a
+    # handful of repeats, noisier; the SD's SE has no such simple form and stays the bootstrap's
+    return {"n": int(n), "mean": float(v.mean()), "se_mean": float(v.std(ddof=1) / math.sqrt(n)),
             "sd": float(v.std(ddof=1)), "se_sd": float(bs.std(axis=1, ddof=1).std(ddof=1))}
 
 
@@ -319,6 +321,87 @@ def bootstrap_ranking(y: np.ndarray, sig: np.ndarray, cal: np.ndarray, lin: Line
     return Bootstrap(scores, us, best, names)
 
 
+@dataclass
+class GapTest:
+    """The gap test on the mean statistics (docs/diagnose.md, "The gap test").
+
+    Attributes
+    ----------
+    n : int
+        Mean statistics tested (calibration and held-out; the SD statistics are left out).
+    chi2_base : float
+        χ² of the re-fitted baseline on them, prior term included (dof ``n``: each prior term is a
+        pseudo-observation, each re-fitted parameter takes one away).
+    p_fit : float
+        Its goodness-of-fit p-value, χ²_n.
+    delta : dict
+        Per candidate, the likelihood ratio Δχ² = χ²(effect off) − χ²(effect fitted), both re-fitted on the same
+        mean statistics (nested: the effect at its off value is the baseline; 0 at worst).
+    best : str or None
+        The candidate of the largest Δχ².
+    p_lrt : float
+        Its p-value, Bonferroni over the candidates: min(1, m · P(χ²₁ > Δχ²_max)).
+    p : float
+        The gap's p-value: min(1, 2 · min(p_fit, p_lrt)) (Bonferroni over the two tests).
+    fits : dict
+        Per candidate, its re-fit on the mean statistics (its ``chi2_cal`` includes the prior).
+    base : Fit
+    """
+
+    n: int
+    chi2_base: float
+    p_fit: float
+    delta: dict
+    best: str | None
+    p_lrt: float
+    p: float
+    fits: dict
+    base: Fit
+
+    def p_candidate_fit(self, name: str) -> float:
+        """Goodness of fit of candidate ``name`` on the mean statistics: P(χ²_{n−1} > its χ²)."""
+        return chi2_p(self.fits[name].chi2_cal, self.n - 1)
+
+    def to_json(self) -> dict:
+        return {"statistics": self.n, "chi2_baseline": self.chi2_base, "p_fit": self.p_fit,
+                "delta_chi2": dict(self.delta), "best": self.best, "p_lrt": self.p_lrt, "p": self.p,
+                "candidates": len(self.delta)}
+
+
+def gap_test(y: np.ndarray, sig: np.ndarray, means: np.ndarray, lin: Linearisation, surfaces: dict[str, Surface],
+             offs: dict[str, float | None], grid: int = 161) -> GapTest:
+    """Is there a gap beyond the noise? Two tests on the mean statistics (``means``, bool mask), both after the
+    calibrated parameters are re-fitted under their prior:
+
+    1. the likelihood-ratio test of the best candidate: Δχ² between the candidate at its off value (its surface
+       there; the re-fitted baseline for a candidate without an off value) and at its fitted value, against χ²₁,
+       Bonferroni-corrected over the candidates (conservative for a parameter on its bound, where the null
+       distribution is ½χ²₀ + ½χ²₁);
+    2. the goodness of fit of the re-fitted baseline, χ² against χ²_n: a gap that no candidate's direction
+       captures (an out-of-library mechanism) still shows here.
+
+    ``offs[name]`` is the candidate's off value on the fit scale (None: no value of its parameter is the baseline).
+    """
+    means = np.asarray(means, dtype=bool)
+    n = int(np.sum(means & np.isfinite(y)))
+    base = fit_candidate("baseline", y, sig, means, lin, None)
+    delta, fits = {}, {}
+    for name, sf in surfaces.items():
+        f = fit_candidate(name, y, sig, means, lin, sf, grid=grid)
+        u0 = offs.get(name)
+        if u0 is None:
+            c0 = base.chi2_cal
+        else:
+            g, g_se = sf.predict(float(u0))
+            c0 = _refit(y - g, sig ** 2 + g_se ** 2, lin, means)[1]
+        delta[name] = max(0.0, float(c0 - f.chi2_cal))
+        fits[name] = f
+    p_fit = chi2_p(base.chi2_cal, n)
+    best = max(delta, key=lambda k: delta[k]) if delta else None
+    p_lrt = min(1.0, len(delta) * float(stats.chi2.sf(delta[best], 1))) if best is not None else 1.0
+    return GapTest(n, base.chi2_cal, p_fit, delta, best, p_lrt, min(1.0, 2.0 * min(p_fit, p_lrt)), fits, base)
+
+
 def chi2_p(chi2: float, dof: int) -> float:
     """Upper-tail p-value of χ² with ``dof`` degrees of freedom (1.0 when dof < 1)."""
     return float(stats.chi2.sf(chi2, dof)) if dof >= 1 else 1.0
@@ -350,5 +433,6 @@ def localise(measured: np.ndarray, simulated: np.ndarray, rng: np.random.Generat
             "spread_ratio": ratio, "spread_p": p_f, "ks_statistic": float(ks.statistic), "ks_p": float(ks.pvalue)}
 
 
-__all__ = ["Bootstrap", "Fit", "Linearisation", "StatDef", "Surface", "bootstrap_ranking", "chi2_p", "fit_candidate",
+__all__ = ["Bootstrap", "Fit", "GapTest", "Linearisation", "StatDef", "Surface", "bootstrap_ranking", "chi2_p",
+           "fit_candidate", "gap_test",
            "localise", "repeat_stats", "score", "stat_vector", "summary_stats"]

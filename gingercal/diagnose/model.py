@@ -129,6 +129,35 @@ def calibrated_theta(study: Study) -> dict[str, float]:
     return out
 
 
+def refit_prior_sd(study: Study) -> dict[str, tuple[float, str]]:
+    """The prior SD of every re-fit parameter and where it comes from.
+
+    The calibration CI of the parameter: the study's ``refit_ci95`` if it names one, else the ``ci95`` the
+    materials file records for the value (``gingercal calibrate`` writes it: the CI of the bench test that set
+    it), giving SD = half-width / 1.96; else the flat ``refit_prior`` fraction of the calibrated value.
+
+    Returns
+    -------
+    dict
+        ``{name: (sd in the parameter's unit, source)}``.
+    """
+    mat = _materials(str(study.materials), Path(study.materials).stat().st_mtime)
+    theta = calibrated_theta(study)
+    out = {}
+    for name, v in theta.items():
+        pair, prop = name.split(".")
+        ci = study.refit_ci95.get(name)
+        src = "study refit_ci95"
+        if ci is None:
+            ci = getattr(mat.contacts[pair], prop).ci95
+            src = "materials ci95"
+        if ci is not None:
+            out[name] = (max((float(ci[1]) - float(ci[0])) / (2 * 1.959964), 1e-6), src)
+        else:
+            out[name] = (max(study.refit_prior * abs(v), 1e-3), f"flat refit_prior {study.refit_prior:g}")
+    return out
+
+
 def build_context(spec: ModelSpec, obs: tuple, point: Point, repeats: int, seed: int) -> RunContext:
     """The run context of observation ``obs`` = (name, scene, options items, observable) at ``point``."""
     from gingercal.dem.contact_params import MaterialTable
@@ -269,4 +298,4 @@ class Evaluator:
 
 
 __all__ = ["Evaluator", "ModelSpec", "ObservationTask", "Point", "PROPERTY_BOUNDS", "REFIT_PROPERTIES",
-           "build_context", "calibrated_theta", "observation_key", "pair_key", "simulate_observation"]
+           "build_context", "calibrated_theta", "refit_prior_sd", "observation_key", "pair_key", "simulate_observation"]

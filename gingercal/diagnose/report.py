@@ -139,19 +139,28 @@ def markdown(diag, study) -> str:
             L.append(f"- {r['observation']}: {qs}; spread ratio sim/bench {_f(d['spread_ratio'], 3)} "
                      f"(F-test p {_f(d['spread_p'], 2)}); KS p {_f(d['ks_p'], 2)}")
     b = doc["baseline"]
-    L += ["", f"Baseline chi-square after re-fitting {', '.join(b['refit'])}: {_f(b['chi2_all'])} on {b['dof']} "
-              f"degrees of freedom (p = {_f(b['p'], 3)}).", ""]
+    g = doc["gap_test"]
+    pr = "; ".join(f"{n} SD {_f(x['sd'], 3)} ({x['source']})" for n, x in doc["prior"].items())
+    L += ["", "**The gap test** (on the {n} observed means; the SD statistics localise, they do not decide), after "
+              "re-fitting {refit} under their calibration prior ({pr}): the likelihood ratio of the best candidate, "
+              "{best}: Δχ² = {d} against χ²₁, Bonferroni over {m} candidates, p = {plrt}; the re-fitted baseline's "
+              "χ² = {c} on {n} degrees of freedom, p = {pfit}. The gap's p = 2 · min of the two = {p}."
+              .format(n=g["statistics"], refit=", ".join(b["refit"]), pr=pr, best=g["best"],
+                      d=_f(g["delta_chi2"].get(g["best"], float("nan")), 3), m=g["candidates"], plrt=_f(g["p_lrt"], 3),
+                      c=_f(g["chi2_baseline"], 3), pfit=_f(g["p_fit"], 3), p=_f(g["p"], 3)), ""]
     L += ["## Which: the candidate effects", "",
           "Each candidate re-fitted with the calibrated parameters on the calibration observations, then scored on "
           "the held-out ones (score = held-out chi-square improvement + calibration improvement - 2 per added "
           "parameter; 90 % parametric-bootstrap interval).", "",
-          "| rank | effect | parameter | estimate (95 % CI) | score (90 % CI) | P(best) | fit p | held-out gap reduction |",
-          "|---|---|---|---|---|---|---|---|"]
+          "Δχ² = the candidate's likelihood ratio on the means (gap test); fit p = its goodness of fit on the means; "
+          "held-out gap reduction over the held-out means, simulated at the fitted point where verified.", "",
+          "| rank | effect | parameter | estimate (95 % CI) | score (90 % CI) | P(best) | Δχ² | fit p | held-out gap reduction |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for k, r in enumerate(doc["ranking"], start=1):
         L.append(f"| {k} | {r['effect']} | {r['parameter']} | {_f(r['estimate'])} ({_f(r['ci95'][0])}, "
                  f"{_f(r['ci95'][1])}){' at bound' if r['ci_at_bound'] else ''} | {_f(r['score'], 3)} "
                  f"({_f(r['score_ci90'][0], 3)}, {_f(r['score_ci90'][1], 3)}) | {_f(r['p_best'], 2)} | "
-                 f"{_f(r['p_fit'], 2)} | {_f(100 * r['holdout_gap_reduction'], 3)} % |")
+                 f"{_f(r['delta_chi2_means'], 3)} | {_f(r['p_fit'], 2)} | {_f(100 * r['holdout_gap_reduction'], 3)} % |")
     if doc["unavailable_effects"]:
         L += [""] + [f"- not examined: {e}: {why}" for e, why in doc["unavailable_effects"].items()]
     if doc["plan"]["dropped"]:

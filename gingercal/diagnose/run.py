@@ -32,7 +32,7 @@ import numpy as np
 from gingercal.diagnose import analysis as A
 from gingercal.diagnose.effects import LIBRARY, EffectUnavailable, get_effect
 from gingercal.diagnose.model import (
-    PROPERTY_BOUNDS, Evaluator, ModelSpec, Point, build_context, calibrated_theta, observation_key,
+    PROPERTY_BOUNDS, Evaluator, ModelSpec, Point, build_context, calibrated_theta, observation_key, refit_prior_sd,
 )
 from gingercal.diagnose.study import Observation, Study, read_study
 from gingercal.errors import InputError
@@ -326,7 +326,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         se_J[:, j] = np.sqrt(sej ** 2 + se0 ** 2) / steps[j]
     lo = np.array([PROPERTY_BOUNDS[n.split(".")[1]][0] for n in names]) - theta0
     hi = np.array([PROPERTY_BOUNDS[n.split(".")[1]][1] for n in names]) - theta0
-    tau = np.maximum(study.refit_prior * np.abs(theta0), 1e-3)
+    prior = refit_prior_sd(study)
+    tau = np.array([prior[n][0] for n in names])
     lin = A.Linearisation(y0, se0, np.nan_to_num(J), np.nan_to_num(se_J), theta0, tau, lo, hi)
     base_fit = A.fit_candidate("baseline", y, sig, cal, lin, None)
 
@@ -351,6 +352,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         levels[e] = (eff.to_fit(vals), np.array(Ys), np.array(SEs))
         effect_info[e] = {"levels": [float(v) for v in vals]}
     surfaces = {e: A.Surface.fit(*levels[e]) for e in levels}
+    raw_surfaces = dict(surfaces)  # the gap test uses the surrogates as simulated, before any verification
     fits = {e: A.fit_candidate(e, y, sig, cal, lin, surfaces[e], n_params=1) for e in levels}
     first = sorted(fits, key=lambda e: -A.score(fits[e], base_fit))
 
@@ -409,20 +411,31 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
                                np.random.default_rng([options.seed, 2]), b=options.bootstrap) if levels else None
     p_best = boot.p_best() if boot else {}
 
-    # verdict
+    # verdict: the gap test on the mean statistics (the SD statistics localise, they do not decide)
     n_cal = int(cal.sum())
     p_eff = min(len(names), n_cal)
     dof = S - p_eff
-    p_gap = A.chi2_p(base_fit.chi2_all, dof)
+    means = np.array([d.kind == "mean" for d in defs])
+    offs = {e: (None if LIBRARY[e].off is None else float(LIBRARY[e].to_fit(LIBRARY[e].off))) for e in raw_surfaces}
+    gt = A.gap_test(y, sig, means, lin, raw_surfaces, offs)
+    p_gap = gt.p
     significant = p_gap < options.alpha
     hold = ~cal
+    hold_m = hold & means
+    z_cal = (y - y0) / np.sqrt(A.var_floor(sig ** 2 + se0 ** 2, y))  # the calibrated model as given
     ranking = []
     for e in order:
         f = fits[e]
         i = boot.names.index(e) if boot else 0
         ci = boot.interval(i) if boot else (math.nan, math.nan)
         p_pos = float(np.mean(boot.scores[:, i] > 0)) if boot else math.nan
-        red = 1.0 - math.sqrt(f.chi2_hold / base_fit.chi2_hold) if base_fit.chi2_hold > 0 and hold.any() else math.nan
+        # how far the held-out gap shrinks: against the calibrated model as given (the gap budget's "before"),
+        # and against the re-fitted baseline (what re-calibration alone does)
+        red = _reduction(f.z, z_cal, hold_m)
+        red_sim = _simulated_reduction(verified[e], {"z_after": z_cal}, hold_m) if e in verified else math.nan
+        red_r = _reduction(f.z, base_fit.z, hold_m)
+        red_r_sim = (_simulated_reduction(verified[e], verified.get("baseline_refit"), hold_m) if e in verified
+                     else math.nan)
         eff = LIBRARY[e]
         ranking.append({
             "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
@@ -430,9 +443,13 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "estimate": float(eff.from_fit(f.u)), "ci95": [float(eff.from_fit(f.u_ci[0])), float(eff.from_fit(f.u_ci[1]))],
             "ci_at_bound": f.u_at_bound, "refit": {n: float(theta[n] + d) for n, d in zip(names, f.dtheta)},
             "chi2_calibration": f.chi2_cal, "chi2_holdout": f.chi2_hold, "chi2_all": f.chi2_all,
-            "p_fit": A.chi2_p(f.chi2_all, dof - 1), "holdout_gap_reduction": red,
+            "p_fit": gt.p_candidate_fit(e), "p_fit_all_statistics": A.chi2_p(f.chi2_all, dof - 1),
+            "delta_chi2_means": gt.delta[e], "p_lrt": min(1.0, len(gt.delta) * A.chi2_p(gt.delta[e], 1)),
+            "holdout_gap_reduction": red_sim if math.isfinite(red_sim) else red,
+            "holdout_gap_reduction_predicted": red, "holdout_gap_reduction_simulated": red_sim,
+            "holdout_gap_reduction_over_refit": red_r_sim if math.isfinite(red_r_sim) else red_r,
             "refined_by_simulation": e in lead, **effect_info[e]})
-    verdict = _verdict(significant, p_gap, ranking, options.alpha, hold.any())
+    verdict = _verdict(significant, gt, ranking, options.alpha, bool(hold_m.any()))
 
     # 5: the discriminating test
     discrimination = []
@@ -447,12 +464,16 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
     doc = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "study": study.title,
         "verdict": verdict, "gap_budget": budget_rows,
+        "gap_test": gt.to_json(),
+        "prior": {n: {"sd": prior[n][0], "source": prior[n][1]} for n in names},
         "baseline": {"chi2_all": base_fit.chi2_all, "chi2_calibration": base_fit.chi2_cal,
                      "chi2_holdout": base_fit.chi2_hold, "dof": dof, "p": p_gap,
                      "refit": {n: float(theta[n] + d) for n, d in zip(names, base_fit.dtheta)}},
         "ranking": ranking,
         "verification": {e: {"point": v["point"], "surrogate_error_max_abs_z": float(np.nanmax(np.abs(v["surrogate_z"]))),
-                             "holdout_gap_reduction": _simulated_reduction(v, verified.get("baseline_refit"), hold),
+                             "holdout_gap_reduction": _simulated_reduction(v, {"z_after": z_cal}, hold_m),
+                             "holdout_gap_reduction_over_refit": _simulated_reduction(v, verified.get("baseline_refit"),
+                                                                                      hold_m),
                              "after": _after_rows(defs, y, v)} for e, v in verified.items()},
         "discriminating_tests": discrimination,
         "unavailable_effects": unavailable,
@@ -462,7 +483,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "cost": {"simulations_run": ev.simulations, "simulations_reused": ev.reused,
                  "batch_wall_seconds": ev.wall_s, "wall_seconds": time.perf_counter() - t_start},
         "options": dataclasses.asdict(options),
-        "can_conclude": _conclusions(study, defs, cal, names, significant, ranking, verdict),
+        "can_conclude": _conclusions(study, defs, cal, names, significant, ranking, verdict, prior),
         "library": [LIBRARY[e].describe() for e in options.effects],
     }
     far = [f"{r['statistic']} ({r['gap_pct']:+.0f} %)" for r in budget_rows
@@ -488,34 +509,49 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
     return diag
 
 
-def _verdict(significant: bool, p_gap: float, ranking: list, alpha: float, has_holdout: bool) -> dict:
+def _verdict(significant: bool, gt: A.GapTest, ranking: list, alpha: float, has_holdout: bool) -> dict:
+    p_gap = gt.p
+    stat = (f"gap test p = {p_gap:.3g}: likelihood ratio of the best candidate ({gt.best}) "
+            f"Δχ² = {gt.delta.get(gt.best, math.nan):.3g}, p = {gt.p_lrt:.3g} over {len(gt.delta)} candidates; "
+            f"re-fitted baseline χ² = {gt.chi2_base:.3g} on {gt.n} means, p = {gt.p_fit:.3g}")
     if not significant:
         return {"kind": "no_significant_gap", "p_gap": p_gap,
-                "text": f"No significant gap: the calibrated model is consistent with every observation (chi-square "
-                        f"p = {p_gap:.3g} >= {alpha}); no effect is needed."}
+                "text": f"No significant gap: the calibrated model is consistent with every observed mean ({stat}; "
+                        f"alpha {alpha}); no effect is needed."}
     if not ranking:
-        return {"kind": "no_candidate", "p_gap": p_gap, "text": "A significant gap, and no effect could be examined."}
+        return {"kind": "no_candidate", "p_gap": p_gap, "text": f"A significant gap ({stat}), and no effect could be "
+                                                                 "examined."}
     best = ranking[0]
-    explains = (best["p_fit"] >= alpha and best["p_score_positive"] >= 0.95 and
+    explains = (best["p_fit"] >= alpha and best["p_score_positive"] >= 0.95 and best["p_lrt"] < alpha and
                 (not has_holdout or not math.isfinite(best["holdout_gap_reduction"]) or best["holdout_gap_reduction"] >= 0.5))
     if not explains:
         return {"kind": "no_candidate", "p_gap": p_gap, "best_tried": best["effect"],
-                "text": f"A significant gap (p = {p_gap:.3g}) that no candidate explains: the best, {best['effect']}, "
-                        f"leaves a fit p = {best['p_fit']:.3g} and a held-out gap reduction of "
-                        f"{_pct(best['holdout_gap_reduction'])}. The cause is outside the library."}
+                "text": f"A significant gap ({stat}) that no candidate explains: the best, {best['effect']}, "
+                        f"leaves a fit p = {best['p_fit']:.3g} on the means, its own likelihood ratio p = "
+                        f"{best['p_lrt']:.3g}, P(score > 0) = {best['p_score_positive']:.2f} and a held-out gap "
+                        f"reduction of {_pct(best['holdout_gap_reduction'])}. The cause is outside the library."}
     rivals = [r["effect"] for r in ranking[1:] if r["p_best"] >= 0.1 or
               (math.isfinite(r["score_ci90"][1]) and r["score_ci90"][1] >= best["score_ci90"][0] and r["score"] > 0
                and r["p_fit"] >= alpha)]
     if best["p_best"] < 0.8 and rivals:
         return {"kind": "ambiguous", "p_gap": p_gap, "candidates": [best["effect"]] + rivals,
-                "text": f"A significant gap (p = {p_gap:.3g}); {best['effect']} and {', '.join(rivals)} explain it "
+                "text": f"A significant gap ({stat}); {best['effect']} and {', '.join(rivals)} explain it "
                         f"about equally well (P(best) {best['p_best']:.2f}): these data cannot tell them apart."}
     return {"kind": "explained", "p_gap": p_gap, "effect": best["effect"], "estimate": best["estimate"],
             "ci95": best["ci95"],
-            "text": f"A significant gap (p = {p_gap:.3g}), explained by {best['effect']} ({best['title'].lower()}): "
+            "text": f"A significant gap ({stat}), explained by {best['effect']} ({best['title'].lower()}): "
                     f"{best['parameter']} = {best['estimate']:.4g} (95 % CI {best['ci95'][0]:.4g} to "
                     f"{best['ci95'][1]:.4g}), P(best) {best['p_best']:.2f}, held-out gap reduced by "
                     f"{_pct(best['holdout_gap_reduction'])}."}
+
+
+def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray) -> float:
+    """1 - RMS of the standardised gaps ``z`` over ``mask`` relative to those of ``z_base``."""
+    if not mask.any():
+        return math.nan
+    a = float(np.nansum(z[mask] ** 2))
+    b = float(np.nansum(z_base[mask] ** 2))
+    return 1.0 - math.sqrt(a / b) if b > 0 else math.nan
 
 
 def _pct(x: float) -> str:
@@ -595,14 +631,15 @@ def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, name
     return rows
 
 
-def _conclusions(study, defs, cal, names, significant, ranking, verdict) -> list[str]:
+def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior) -> list[str]:
     out = []
     n_cal = int(cal.sum())
     n_hold = len(defs) - n_cal
     if n_cal <= len(names):
+        src = "; ".join(f"{n} SD {prior[n][0]:.3g} ({prior[n][1]})" for n in names)
         out.append(f"Only {n_cal} calibration statistic(s) for {len(names)} re-fitted parameter(s): the re-fit is held "
-                   f"by its prior (SD {study.refit_prior:.0%} of each value); an effect's parameter cannot be fitted "
-                   "independently of the calibrated ones.")
+                   f"by its prior ({src}); an effect's parameter cannot be fitted independently of the calibrated "
+                   "ones.")
     if n_hold == 0:
         out.append("No held-out observation: no prediction is tested; every score rests on the calibration fit "
                    "alone. Add a test at other conditions (see the discriminating tests) with role = \"holdout\".")
@@ -614,6 +651,14 @@ def _conclusions(study, defs, cal, names, significant, ranking, verdict) -> list
     if summ:
         out.append(f"Observations given only as mean, SD and n ({', '.join(summ)}): their distributions cannot be "
                    "compared quantile by quantile.")
+    if significant and ranking and math.isfinite(ranking[0].get("holdout_gap_reduction_over_refit", math.nan)) \
+            and ranking[0]["holdout_gap_reduction_over_refit"] < 0.5:
+        r = ranking[0]
+        out.append(f"The held-out tests do not tell {r['effect']} from a re-calibration alone: the re-fitted baseline "
+                   f"predicts them about as well (held-out gap reduction over it "
+                   f"{_pct(r['holdout_gap_reduction_over_refit'])}); what sets them apart is the calibration CI of "
+                   "the re-fitted parameters, which the re-calibration would have to leave. A held-out test that "
+                   "the effect moves and the re-fitted parameters do not would decide.")
     if verdict["kind"] == "ambiguous":
         out.append("The leading explanations fit these data equally well; run the discriminating test named below.")
     return out

@@ -32,7 +32,7 @@ UNIT_SUFFIXES = {"_mm": 1.0e-3, "_m": 1.0, "_deg": 1.0, "_s": 1.0}
 
 _TOP = {"format", "format_version", "title", "materials", "clump", "population", "mesh", "mesh_units", "wall",
         "engine", "simulation", "observation"}
-_SIM = {"repeats", "seed", "refit", "refit_prior", "reference_speed"}
+_SIM = {"repeats", "seed", "refit", "refit_prior", "refit_ci95", "reference_speed"}
 _OBS = {"name", "scene", "observable", "role", "spread", "options", "data", "note"}
 _DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd"}
 
@@ -121,8 +121,12 @@ class Study:
     refit : tuple of str
         Calibrated parameters the diagnosis may re-fit (``pair.property``).
     refit_prior : float
-        Prior SD of each re-fitted parameter as a fraction of its calibrated value (a weak prior keeps an
-        underdetermined re-fit finite; it is part of every chi-square reported).
+        Prior SD of a re-fitted parameter as a fraction of its calibrated value, for a parameter whose
+        calibration CI is recorded neither here (``refit_ci95``) nor in the materials file (its ``ci95``); the
+        prior is part of every chi-square reported.
+    refit_ci95 : dict
+        ``{"pair.property": (low, high)}``: the 95 % CI of a re-fitted parameter's calibration, overriding the
+        materials file's ``ci95``; the prior SD is its half-width / 1.96.
     reference_speed : float, m/s
         Impact speed at which the speed-dependent restitution equals the calibrated one (the lab's drop).
     engine : dict
@@ -142,6 +146,7 @@ class Study:
     seed: int = 1
     refit: tuple = DEFAULT_REFIT
     refit_prior: float = 0.25
+    refit_ci95: dict = field(default_factory=dict)
     reference_speed: float = math.sqrt(2 * 9.81 * 0.2)
     engine: dict = field(default_factory=dict)
 
@@ -174,6 +179,8 @@ class Study:
             doc["engine"] = dict(self.engine)
         doc["simulation"] = {"repeats": self.repeats, "seed": self.seed, "refit": list(self.refit),
                              "refit_prior": self.refit_prior, "reference_speed": self.reference_speed}
+        if self.refit_ci95:
+            doc["simulation"]["refit_ci95"] = {k: [float(a), float(b)] for k, (a, b) in self.refit_ci95.items()}
         obs = []
         for o in self.observations:
             d: dict[str, Any] = {"name": o.name, "scene": o.scene, "observable": o.observable, "role": o.role,
@@ -328,6 +335,17 @@ def read_study(path: str | os.PathLike) -> Study:
         raise _fail(path, "simulation.refit must be a list of 'pair.property' names, e.g. "
                           "\"particle-steel.restitution\"")
     prior = _number(path, "simulation.refit_prior", sim.get("refit_prior", 0.25), positive=True)
+    ci_raw = sim.get("refit_ci95", {})
+    if not isinstance(ci_raw, dict):
+        raise _fail(path, "simulation.refit_ci95 must be a table {\"pair.property\" = [low, high]}")
+    refit_ci95 = {}
+    for k, v in ci_raw.items():
+        if k not in refit:
+            raise _fail(path, f"simulation.refit_ci95 names {k!r}, which is not in simulation.refit")
+        if (not isinstance(v, list) or len(v) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                              and math.isfinite(x) for x in v) or not v[0] < v[1]):
+            raise _fail(path, f"simulation.refit_ci95.{k} must be [low, high] with low < high, found {v!r}")
+        refit_ci95[k] = (float(v[0]), float(v[1]))
     vref = _number(path, "simulation.reference_speed", sim.get("reference_speed", math.sqrt(2 * 9.81 * 0.2)),
                    positive=True)
     engine = doc.get("engine", {})
@@ -379,7 +397,8 @@ def read_study(path: str | os.PathLike) -> Study:
                                                                                          o.get("data")),
                                spread, str(o.get("note", ""))))
     return Study(path, str(doc.get("title", path.stem)), materials, clump, population, mesh, mesh_units, wall,
-                 tuple(obs), int(repeats), int(seed), tuple(refit), prior, vref, dict(engine))
+                 tuple(obs), int(repeats), int(seed), tuple(refit), prior, refit_ci95=refit_ci95, reference_speed=vref,
+                 engine=dict(engine))
 
 
 def write_study(path: str | os.PathLike, study: Study) -> Path:
