@@ -15,12 +15,14 @@ from numba import njit, prange
 
 from gingercal.dem.kernels.contact_law import (
     CDT,
+    CDT_LIGGGHTS,
     EPSD,
     anisotropy_factor,
     effective_beta,
     hertz_mindlin,
     rolling_torque,
 )
+from gingercal.dem.kernels.rotation import quat_rotate_inv
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
@@ -125,8 +127,10 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
             ri0 = ri1 = ri2 = rj0 = rj1 = rj2 = 0.0
             mur = mu_r[mi, mj]
             if mur > 0.0:
-                armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                armj = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+                armi = armj = 0.0
+                if model != CDT_LIGGGHTS:  # LIGGGHTS' variant uses the reduced radius, not the arms
+                    armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                    armj = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
                 Sn = 0.0
                 Ir = 0.0
                 if model == EPSD:
@@ -223,166 +227,206 @@ def _no_history(h, q):
 
 
 @njit(**NJIT_PARALLEL)
-def sphere_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
-                  wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
-                  body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion,
-                  restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa):
-    """Complete each sphere's force and torque: the pairs where it is j, then its wall contacts.
+def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
+                       wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot,
+                       body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r,
+                       cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa,
+                       clump_start, cL, cforce, ctorque, gx, gy, gz):
+    """Complete each sphere's force and torque, sum them onto its clump with gravity, half kick.
 
-    ``wact`` (cap,) int8 is scratch: for mesh slots 1 when a live contact this step, 0 when not
-    (out of reach or a duplicate feature); 2 for the other walls (decided by their geometry).
-    Adds to ``esph[s]`` the energies of its wall contacts: damping, friction, rolling (J) and in
-    column 3 the work done on it by moving walls.
+    Per sphere: the pairs where it is j, then its wall contacts; ``sf``, ``st`` receive the
+    sphere's total force (N) and torque about its centre (N m).  ``wact`` (cap,) int8 is scratch:
+    for mesh slots 1 when a live contact this step, 0 when not (out of reach or a duplicate
+    feature); 2 for the other walls (decided by their geometry).  Adds to ``esph[s]`` the energies
+    of its wall contacts: damping, friction, rolling (J) and in column 3 the work done on it by
+    moving walls.  Per clump (one pass over the clumps, sphere by sphere in index order, as a
+    separate gather would): ``cforce`` (N, with gravity ``(gx, gy, gz)`` m/s²) and the world torque
+    ``ctorque`` (N m) about the centre of mass, then the half kick of ``cvel`` and the body-frame
+    angular momentum ``cL`` over dt/2.
     """
-    m = sx.shape[0]
-    for s in prange(m):
-        f0 = sf[s, 0]
-        f1 = sf[s, 1]
-        f2 = sf[s, 2]
-        t0 = st[s, 0]
-        t1 = st[s, 1]
-        t2 = st[s, 2]
-        for q in range(tstart[s], tstart[s + 1]):
-            p = tlist[q]
-            f0 -= pair_f[p, 0]
-            f1 -= pair_f[p, 1]
-            f2 -= pair_f[p, 2]
-            t0 += pair_tj[p, 0]
-            t1 += pair_tj[p, 1]
-            t2 += pair_tj[p, 2]
-        ed = ef = er = ew = 0.0
-        c = sclump[s]
-        r = sr[s]
-        ws = wall_start[s]
-        we = wall_start[s + 1]
-        # pass 1: which mesh slots are live contacts (one contact per mesh feature); 2 = decide in pass 3
-        for q in range(ws, we):
-            w = wall_k[q]
-            if wall_type[w] != TRIANGLE:
-                wact[q] = 2
-                continue
-            hit, gap, n0, n1, n2, feat = wall_contact_geometry(w, sx[s, 0], sx[s, 1], sx[s, 2], r, wall_type,
-                                                               wall_body, wall_geom, body_rot, body_pivot0, body_pivot)
-            if hit and wall_type[w] == TRIANGLE and feat != 0:
-                if _mesh_duplicate(q, s, sx, sr, wall_start, wall_k, wall_type, wall_body, wall_geom, body_rot,
-                                   body_pivot0, body_pivot, gap, n0, n1, n2):
-                    hit = False
-            wact[q] = 1 if hit else 0
-        # pass 2: a contact sliding onto a neighbouring triangle of the same mesh keeps its history
-        for q in range(ws, we):
-            w = wall_k[q]
-            if wact[q] != 1 or wall_type[w] != TRIANGLE or not _no_history(wht, q):
-                continue
-            for q2 in range(ws, we):
-                w2 = wall_k[q2]
-                if q2 == q or wact[q2] != 0 or wall_type[w2] != TRIANGLE or wall_body[w2] != wall_body[w]:
+    n = cpos.shape[0]
+    hdt = 0.5 * dt
+    for cc in prange(n):
+        F0 = cmass[cc] * gx
+        F1 = cmass[cc] * gy
+        F2 = cmass[cc] * gz
+        T0 = T1 = T2 = 0.0
+        for s in range(clump_start[cc], clump_start[cc + 1]):
+            f0 = sf[s, 0]
+            f1 = sf[s, 1]
+            f2 = sf[s, 2]
+            t0 = st[s, 0]
+            t1 = st[s, 1]
+            t2 = st[s, 2]
+            for q in range(tstart[s], tstart[s + 1]):
+                p = tlist[q]
+                f0 -= pair_f[p, 0]
+                f1 -= pair_f[p, 1]
+                f2 -= pair_f[p, 2]
+                t0 += pair_tj[p, 0]
+                t1 += pair_tj[p, 1]
+                t2 += pair_tj[p, 2]
+            ed = ef = er = ew = 0.0
+            c = sclump[s]
+            r = sr[s]
+            ws = wall_start[s]
+            we = wall_start[s + 1]
+            # pass 1: which mesh slots are live contacts (one contact per mesh feature); 2 = decide in pass 3
+            for q in range(ws, we):
+                w = wall_k[q]
+                if wall_type[w] != TRIANGLE:
+                    wact[q] = 2
                     continue
-                if not _no_history(wht, q2):
-                    for k in range(wht.shape[1]):
-                        wht[q, k] = wht[q2, k]
-                        wht[q2, k] = 0.0
+                hit, gap, n0, n1, n2, feat = wall_contact_geometry(w, sx[s, 0], sx[s, 1], sx[s, 2], r, wall_type,
+                                                                   wall_body, wall_geom, body_rot, body_pivot0, body_pivot)
+                if hit and wall_type[w] == TRIANGLE and feat != 0:
+                    if _mesh_duplicate(q, s, sx, sr, wall_start, wall_k, wall_type, wall_body, wall_geom, body_rot,
+                                       body_pivot0, body_pivot, gap, n0, n1, n2):
+                        hit = False
+                wact[q] = 1 if hit else 0
+            # pass 2: a contact sliding onto a neighbouring triangle of the same mesh keeps its history
+            for q in range(ws, we):
+                w = wall_k[q]
+                if wact[q] != 1 or wall_type[w] != TRIANGLE or not _no_history(wht, q):
+                    continue
+                for q2 in range(ws, we):
+                    w2 = wall_k[q2]
+                    if q2 == q or wact[q2] != 0 or wall_type[w2] != TRIANGLE or wall_body[w2] != wall_body[w]:
+                        continue
+                    if not _no_history(wht, q2):
+                        for k in range(wht.shape[1]):
+                            wht[q, k] = wht[q2, k]
+                            wht[q2, k] = 0.0
+                        if rolling_hist:
+                            for k in range(3):
+                                whr[q, k] = whr[q2, k]
+                                whr[q2, k] = 0.0
+                        break
+            # pass 3: forces of the live contacts
+            for q in range(ws, we):
+                w = wall_k[q]
+                hit, gap, n0, n1, n2, feat = wall_contact_geometry(w, sx[s, 0], sx[s, 1], sx[s, 2], r, wall_type,
+                                                                   wall_body, wall_geom, body_rot, body_pivot0, body_pivot)
+                if wact[q] == 0 or not hit:
+                    wht[q, 0] = wht[q, 1] = wht[q, 2] = 0.0
+                    if alpha > 0.0:
+                        wht[q, 3] = 0.0
                     if rolling_hist:
-                        for k in range(3):
-                            whr[q, k] = whr[q2, k]
-                            whr[q2, k] = 0.0
-                    break
-        # pass 3: forces of the live contacts
-        for q in range(ws, we):
-            w = wall_k[q]
-            hit, gap, n0, n1, n2, feat = wall_contact_geometry(w, sx[s, 0], sx[s, 1], sx[s, 2], r, wall_type,
-                                                               wall_body, wall_geom, body_rot, body_pivot0, body_pivot)
-            if wact[q] == 0 or not hit:
-                wht[q, 0] = wht[q, 1] = wht[q, 2] = 0.0
+                        whr[q, 0] = whr[q, 1] = whr[q, 2] = 0.0
+                    continue
+                delta = r - gap
+                b = wall_body[w]
+                # law normal from the sphere (body i) toward the wall (body j)
+                nx = -n0
+                ny = -n1
+                nz = -n2
+                ai = r - 0.5 * delta
+                c0 = sx[s, 0] + ai * nx
+                c1 = sx[s, 1] + ai * ny
+                c2 = sx[s, 2] + ai * nz
+                a0 = c0 - cpos[c, 0]
+                a1 = c1 - cpos[c, 1]
+                a2 = c2 - cpos[c, 2]
+                e0 = c0 - body_pivot[b, 0]
+                e1 = c1 - body_pivot[b, 1]
+                e2 = c2 - body_pivot[b, 2]
+                ww0 = body_omega[b, 0]
+                ww1 = body_omega[b, 1]
+                ww2 = body_omega[b, 2]
+                vw0 = body_vel[b, 0] + ww1 * e2 - ww2 * e1
+                vw1 = body_vel[b, 1] + ww2 * e0 - ww0 * e2
+                vw2 = body_vel[b, 2] + ww0 * e1 - ww1 * e0
+                v0 = cvel[c, 0] + cw[c, 1] * a2 - cw[c, 2] * a1 - vw0
+                v1 = cvel[c, 1] + cw[c, 2] * a0 - cw[c, 0] * a2 - vw1
+                v2 = cvel[c, 2] + cw[c, 0] * a1 - cw[c, 1] * a0 - vw2
+                mi = smat[s]
+                mj = wall_mat[w]
+                Es = E_star[mi, mj]
+                # R* = r at a surface; two spheres' reduced radius at a fixed wall sphere (also the rolling radius)
+                Rs = r
+                if wall_type[w] == SPHERE:
+                    Rs = r * wall_geom[w, 3] / (r + wall_geom[w, 3])
+                bw = beta[mi, mj]
                 if alpha > 0.0:
-                    wht[q, 3] = 0.0
+                    if wht[q, 3] == 0.0:
+                        wht[q, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
+                    bw = effective_beta(restitution[mi, mj], wht[q, 3], alpha, vref)
+                mu = mu_s[mi, mj]
+                if kappa != 1.0:
+                    ax, ay, az = long_axis(cquat, c)
+                    mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, wht[q, 0], wht[q, 1], wht[q, 2], kappa, ax, ay,
+                                            az, 0.0, 0.0, 0.0, False)
+                fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
+                    delta, nx, ny, nz, v0, v1, v2, Rs, cmass[c], Es, G_star[mi, mj], bw, mu, clip, dt,
+                    wht[q, 0], wht[q, 1], wht[q, 2])
+                kc = cohesion[mi, mj]
+                if kc > 0.0:
+                    fc = kc * math.pi * Rs * delta
+                    fx += fc * nx
+                    fy += fc * ny
+                    fz += fc * nz
+                wht[q, 0] = h0
+                wht[q, 1] = h1
+                wht[q, 2] = h2
+                armi = Ii = Sn = 0.0
+                if model != CDT_LIGGGHTS:
+                    armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                if model == EPSD:
+                    Ii = (cinertia[c, 0] + cinertia[c, 1] + cinertia[c, 2]) / 3.0 + cmass[c] * armi * armi
+                    Sn = 2.0 * Es * math.sqrt(Rs * delta)
+                k = q if rolling_hist else 0
+                ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
+                    model, mu_r[mi, mj], fne, nx, ny, nz, cw[c, 0], cw[c, 1], cw[c, 2], ww0, ww1, ww2, armi, -1.0, Rs, Sn,
+                    Ii, epsd_damping, dt, whr[k, 0], whr[k, 1], whr[k, 2])
                 if rolling_hist:
-                    whr[q, 0] = whr[q, 1] = whr[q, 2] = 0.0
-                continue
-            delta = r - gap
-            b = wall_body[w]
-            # law normal from the sphere (body i) toward the wall (body j)
-            nx = -n0
-            ny = -n1
-            nz = -n2
-            ai = r - 0.5 * delta
-            c0 = sx[s, 0] + ai * nx
-            c1 = sx[s, 1] + ai * ny
-            c2 = sx[s, 2] + ai * nz
-            a0 = c0 - cpos[c, 0]
-            a1 = c1 - cpos[c, 1]
-            a2 = c2 - cpos[c, 2]
-            e0 = c0 - body_pivot[b, 0]
-            e1 = c1 - body_pivot[b, 1]
-            e2 = c2 - body_pivot[b, 2]
-            ww0 = body_omega[b, 0]
-            ww1 = body_omega[b, 1]
-            ww2 = body_omega[b, 2]
-            vw0 = body_vel[b, 0] + ww1 * e2 - ww2 * e1
-            vw1 = body_vel[b, 1] + ww2 * e0 - ww0 * e2
-            vw2 = body_vel[b, 2] + ww0 * e1 - ww1 * e0
-            v0 = cvel[c, 0] + cw[c, 1] * a2 - cw[c, 2] * a1 - vw0
-            v1 = cvel[c, 1] + cw[c, 2] * a0 - cw[c, 0] * a2 - vw1
-            v2 = cvel[c, 2] + cw[c, 0] * a1 - cw[c, 1] * a0 - vw2
-            mi = smat[s]
-            mj = wall_mat[w]
-            Es = E_star[mi, mj]
-            # R* = r at a surface; two spheres' reduced radius at a fixed wall sphere (also the rolling radius)
-            Rs = r
-            if wall_type[w] == SPHERE:
-                Rs = r * wall_geom[w, 3] / (r + wall_geom[w, 3])
-            bw = beta[mi, mj]
-            if alpha > 0.0:
-                if wht[q, 3] == 0.0:
-                    wht[q, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
-                bw = effective_beta(restitution[mi, mj], wht[q, 3], alpha, vref)
-            mu = mu_s[mi, mj]
-            if kappa != 1.0:
-                ax, ay, az = long_axis(cquat, c)
-                mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, wht[q, 0], wht[q, 1], wht[q, 2], kappa, ax, ay,
-                                        az, 0.0, 0.0, 0.0, False)
-            fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
-                delta, nx, ny, nz, v0, v1, v2, Rs, cmass[c], Es, G_star[mi, mj], bw, mu, clip, dt,
-                wht[q, 0], wht[q, 1], wht[q, 2])
-            kc = cohesion[mi, mj]
-            if kc > 0.0:
-                fc = kc * math.pi * Rs * delta
-                fx += fc * nx
-                fy += fc * ny
-                fz += fc * nz
-            wht[q, 0] = h0
-            wht[q, 1] = h1
-            wht[q, 2] = h2
-            armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-            Ii = (cinertia[c, 0] + cinertia[c, 1] + cinertia[c, 2]) / 3.0 + cmass[c] * armi * armi
-            Sn = 2.0 * Es * math.sqrt(Rs * delta)
-            k = q if rolling_hist else 0
-            ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
-                model, mu_r[mi, mj], fne, nx, ny, nz, cw[c, 0], cw[c, 1], cw[c, 2], ww0, ww1, ww2, armi, -1.0, Rs, Sn,
-                Ii, epsd_damping, dt, whr[k, 0], whr[k, 1], whr[k, 2])
-            if rolling_hist:
-                whr[q, 0] = g0
-                whr[q, 1] = g1
-                whr[q, 2] = g2
-            wall_rot_work = 0.0
-            if model != CDT:
-                wall_rot_work = ri0 * ww0 + ri1 * ww1 + ri2 * ww2
-            er -= (ri0 * cw[c, 0] + ri1 * cw[c, 1] + ri2 * cw[c, 2] - wall_rot_work) * dt
-            ew += (fx * vw0 + fy * vw1 + fz * vw2 + wall_rot_work) * dt
-            ed += e_d
-            ef += e_f
-            f0 += fx
-            f1 += fy
-            f2 += fz
-            t0 += ai * (ny * fz - nz * fy) + ri0
-            t1 += ai * (nz * fx - nx * fz) + ri1
-            t2 += ai * (nx * fy - ny * fx) + ri2
-        sf[s, 0] = f0
-        sf[s, 1] = f1
-        sf[s, 2] = f2
-        st[s, 0] = t0
-        st[s, 1] = t1
-        st[s, 2] = t2
-        esph[s, 0] += ed
-        esph[s, 1] += ef
-        esph[s, 2] += er
-        esph[s, 3] += ew
+                    whr[q, 0] = g0
+                    whr[q, 1] = g1
+                    whr[q, 2] = g2
+                wall_rot_work = 0.0
+                if model != CDT:
+                    wall_rot_work = ri0 * ww0 + ri1 * ww1 + ri2 * ww2
+                er -= (ri0 * cw[c, 0] + ri1 * cw[c, 1] + ri2 * cw[c, 2] - wall_rot_work) * dt
+                ew += (fx * vw0 + fy * vw1 + fz * vw2 + wall_rot_work) * dt
+                ed += e_d
+                ef += e_f
+                f0 += fx
+                f1 += fy
+                f2 += fz
+                t0 += ai * (ny * fz - nz * fy) + ri0
+                t1 += ai * (nz * fx - nx * fz) + ri1
+                t2 += ai * (nx * fy - ny * fx) + ri2
+            sf[s, 0] = f0
+            sf[s, 1] = f1
+            sf[s, 2] = f2
+            st[s, 0] = t0
+            st[s, 1] = t1
+            st[s, 2] = t2
+            esph[s, 0] += ed
+            esph[s, 1] += ef
+            esph[s, 2] += er
+            esph[s, 3] += ew
+
+            # gather onto the clump (what gather_kick did, in the same order)
+            ga0 = sx[s, 0] - cpos[cc, 0]
+            ga1 = sx[s, 1] - cpos[cc, 1]
+            ga2 = sx[s, 2] - cpos[cc, 2]
+            F0 += f0
+            F1 += f1
+            F2 += f2
+            T0 += ga1 * f2 - ga2 * f1 + t0
+            T1 += ga2 * f0 - ga0 * f2 + t1
+            T2 += ga0 * f1 - ga1 * f0 + t2
+        cforce[cc, 0] = F0
+        cforce[cc, 1] = F1
+        cforce[cc, 2] = F2
+        ctorque[cc, 0] = T0
+        ctorque[cc, 1] = T1
+        ctorque[cc, 2] = T2
+        im = hdt / cmass[cc]
+        cvel[cc, 0] += im * F0
+        cvel[cc, 1] += im * F1
+        cvel[cc, 2] += im * F2
+        tb0, tb1, tb2 = quat_rotate_inv(cquat[cc, 0], cquat[cc, 1], cquat[cc, 2], cquat[cc, 3], T0, T1, T2)
+        cL[cc, 0] += hdt * tb0
+        cL[cc, 1] += hdt * tb1
+        cL[cc, 2] += hdt * tb2

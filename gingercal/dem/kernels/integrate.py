@@ -1,8 +1,9 @@
 """Clump integrator kernels: velocity Verlet for translation, kick / NO_SQUISH free rotation / kick for rotation.
 
 One step is: half kick of v and of the body-frame angular momentum L (with the forces and torques
-of the previous step), drift of x and free rotation of (q, L) over dt, sphere positions, new forces,
-gather per clump, half kick.  The rotational part is the symplectic splitting of Miller et al.
+of the previous step), drift of x and free rotation of (q, L) over dt, sphere positions (these in
+one pass, :func:`kick_drift_place`), new forces, gather per clump and half kick (one pass too,
+``forces.sphere_forces_kick``).  The rotational part is the symplectic splitting of Miller et al.
 (2002): torques kick the world angular momentum, the free body rotates exactly flow by flow.
 """
 
@@ -16,9 +17,33 @@ from gingercal.dem.kernels.rotation import free_rotation, quat_rotate, quat_rota
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
+@njit(**NJIT, inline="always")
+def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp):
+    # world angular velocity of clump c, its sphere centres and their largest squared displacement
+    # since the last build (inlined into the loops over clumps: no call, no reference counts)
+    w0, w1, w2 = quat_rotate(q0, q1, q2, q3, cL[c, 0] / cinertia[c, 0], cL[c, 1] / cinertia[c, 1],
+                             cL[c, 2] / cinertia[c, 2])
+    cw[c, 0] = w0
+    cw[c, 1] = w1
+    cw[c, 2] = w2
+    best = 0.0
+    for s in range(clump_start[c], clump_start[c + 1]):
+        o0, o1, o2 = quat_rotate(q0, q1, q2, q3, soffset[s, 0], soffset[s, 1], soffset[s, 2])
+        sx[s, 0] = cpos[c, 0] + o0
+        sx[s, 1] = cpos[c, 1] + o1
+        sx[s, 2] = cpos[c, 2] + o2
+        d0 = sx[s, 0] - sx_build[s, 0]
+        d1 = sx[s, 1] - sx_build[s, 1]
+        d2 = sx[s, 2] - sx_build[s, 2]
+        best = max(best, d0 * d0 + d1 * d1 + d2 * d2)
+    cdisp[c] = best
+
+
 @njit(**NJIT_PARALLEL)
-def kick_drift(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt):
-    """Half kick with the stored force / world torque, drift, free rotation (in place)."""
+def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, clump_start, soffset, sx,
+                     sx_build, cdisp):
+    """Half kick with the stored force / world torque, drift, free rotation (in place), then the
+    clump's sphere centres as :func:`place_spheres` (one pass over the clumps instead of two)."""
     n = cpos.shape[0]
     h = 0.5 * dt
     for c in prange(n):
@@ -41,6 +66,7 @@ def kick_drift(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt):
         cL[c, 0] = L0
         cL[c, 1] = L1
         cL[c, 2] = L2
+        _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp)
 
 
 @njit(**NJIT_PARALLEL)
@@ -49,62 +75,8 @@ def place_spheres(cpos, cquat, cL, cinertia, cw, clump_start, soffset, sx, sx_bu
     squared sphere displacement since the last neighbour-list build (``cdisp``, m²)."""
     n = cpos.shape[0]
     for c in prange(n):
-        q0 = cquat[c, 0]
-        q1 = cquat[c, 1]
-        q2 = cquat[c, 2]
-        q3 = cquat[c, 3]
-        w0, w1, w2 = quat_rotate(q0, q1, q2, q3, cL[c, 0] / cinertia[c, 0], cL[c, 1] / cinertia[c, 1],
-                                 cL[c, 2] / cinertia[c, 2])
-        cw[c, 0] = w0
-        cw[c, 1] = w1
-        cw[c, 2] = w2
-        best = 0.0
-        for s in range(clump_start[c], clump_start[c + 1]):
-            o0, o1, o2 = quat_rotate(q0, q1, q2, q3, soffset[s, 0], soffset[s, 1], soffset[s, 2])
-            sx[s, 0] = cpos[c, 0] + o0
-            sx[s, 1] = cpos[c, 1] + o1
-            sx[s, 2] = cpos[c, 2] + o2
-            d0 = sx[s, 0] - sx_build[s, 0]
-            d1 = sx[s, 1] - sx_build[s, 1]
-            d2 = sx[s, 2] - sx_build[s, 2]
-            best = max(best, d0 * d0 + d1 * d1 + d2 * d2)
-        cdisp[c] = best
-
-
-@njit(**NJIT_PARALLEL)
-def gather_kick(cpos, cquat, cvel, cL, cmass, clump_start, sx, sf, st, cforce, ctorque, g0, g1, g2, dt):
-    """Sum sphere forces and torques onto their clumps in sphere order, add gravity, half kick."""
-    n = cpos.shape[0]
-    h = 0.5 * dt
-    for c in prange(n):
-        f0 = cmass[c] * g0
-        f1 = cmass[c] * g1
-        f2 = cmass[c] * g2
-        t0 = t1 = t2 = 0.0
-        for s in range(clump_start[c], clump_start[c + 1]):
-            a0 = sx[s, 0] - cpos[c, 0]
-            a1 = sx[s, 1] - cpos[c, 1]
-            a2 = sx[s, 2] - cpos[c, 2]
-            f0 += sf[s, 0]
-            f1 += sf[s, 1]
-            f2 += sf[s, 2]
-            t0 += a1 * sf[s, 2] - a2 * sf[s, 1] + st[s, 0]
-            t1 += a2 * sf[s, 0] - a0 * sf[s, 2] + st[s, 1]
-            t2 += a0 * sf[s, 1] - a1 * sf[s, 0] + st[s, 2]
-        cforce[c, 0] = f0
-        cforce[c, 1] = f1
-        cforce[c, 2] = f2
-        ctorque[c, 0] = t0
-        ctorque[c, 1] = t1
-        ctorque[c, 2] = t2
-        im = h / cmass[c]
-        cvel[c, 0] += im * f0
-        cvel[c, 1] += im * f1
-        cvel[c, 2] += im * f2
-        tb0, tb1, tb2 = quat_rotate_inv(cquat[c, 0], cquat[c, 1], cquat[c, 2], cquat[c, 3], t0, t1, t2)
-        cL[c, 0] += h * tb0
-        cL[c, 1] += h * tb1
-        cL[c, 2] += h * tb2
+        _place_clump(c, cquat[c, 0], cquat[c, 1], cquat[c, 2], cquat[c, 3], cpos, cL, cinertia, cw, clump_start,
+                     soffset, sx, sx_build, cdisp)
 
 
 @njit(**NJIT)

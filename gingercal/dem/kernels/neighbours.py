@@ -20,28 +20,43 @@ from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 @njit(**NJIT)
 def grid_setup(x, rmax, skin, cell_capacity, grid):
-    """Choose the hashed cell grid for the current positions.
+    """Choose the cell grid for the current positions.
 
-    ``grid`` (7,) float64 receives lo (3), the cell size h = 2 r_max + skin, the number of hash
-    buckets (a power of two <= ``cell_capacity``) and two unused slots.  Cells are hashed into
-    buckets, so the memory does not depend on the extent of the system: a pile spreading over
-    the floor, or a sphere flying away, does not coarsen the cells.
+    ``grid`` (7,) float64 receives lo (3), the cell size h = 2 r_max + skin, the number of cells
+    (or hash buckets) and nx, ny.  When the bounding box of the spheres holds at most
+    ``cell_capacity`` cells the grid is dense (nx, ny > 0; cell i0 + nx (i1 + ny i2)): the 27
+    neighbour cells are then found without hashing and hold no foreign spheres.  Otherwise
+    (a pile spreading over the floor, a sphere flying away) cells are hashed into a power of two
+    <= ``cell_capacity`` buckets (nx = ny = 0), so the memory does not depend on the extent.
     """
     m = x.shape[0]
-    lo0 = x[0, 0]
-    lo1 = x[0, 1]
-    lo2 = x[0, 2]
+    lo0 = hi0 = x[0, 0]
+    lo1 = hi1 = x[0, 1]
+    lo2 = hi2 = x[0, 2]
     for s in range(1, m):
         lo0 = min(lo0, x[s, 0])
         lo1 = min(lo1, x[s, 1])
         lo2 = min(lo2, x[s, 2])
-    nb = 1
-    while nb * 2 <= cell_capacity:
-        nb *= 2
+        hi0 = max(hi0, x[s, 0])
+        hi1 = max(hi1, x[s, 1])
+        hi2 = max(hi2, x[s, 2])
+    h = 2.0 * rmax + skin
     grid[0] = lo0
     grid[1] = lo1
     grid[2] = lo2
-    grid[3] = 2.0 * rmax + skin
+    grid[3] = h
+    # cell counts as floats first: a far-flying sphere must not overflow an integer product
+    f0 = math.floor((hi0 - lo0) / h) + 1.0
+    f1 = math.floor((hi1 - lo1) / h) + 1.0
+    f2 = math.floor((hi2 - lo2) / h) + 1.0
+    if f0 * f1 * f2 <= cell_capacity:
+        grid[4] = f0 * f1 * f2
+        grid[5] = f0
+        grid[6] = f1
+        return
+    nb = 1
+    while nb * 2 <= cell_capacity:
+        nb *= 2
     grid[4] = nb
     grid[5] = 0.0
     grid[6] = 0.0
@@ -55,11 +70,14 @@ def _bucket(i0, i1, i2, nb):
 
 @njit(**NJIT)
 def bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz):
-    """Counting sort of the spheres into hash buckets (serial, so the order inside a bucket is by index);
-    ``cell_xyz`` (m, 3) int64 receives each sphere's integer cell coordinates."""
+    """Counting sort of the spheres into the cells (dense grid) or hash buckets of ``grid`` (serial, so the
+    order inside a cell or bucket is by index); ``cell_xyz`` (m, 3) int64 receives each sphere's integer
+    cell coordinates."""
     m = x.shape[0]
     nb = int(grid[4])
     h = grid[3]
+    nx = int(grid[5])
+    ny = int(grid[6])
     for c in range(nb + 1):
         cell_start[c] = 0
     for s in range(m):
@@ -69,7 +87,10 @@ def bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz):
         cell_xyz[s, 0] = i0
         cell_xyz[s, 1] = i1
         cell_xyz[s, 2] = i2
-        c = _bucket(i0, i1, i2, nb)
+        if nx > 0:
+            c = i0 + nx * (i1 + ny * i2)
+        else:
+            c = _bucket(i0, i1, i2, nb)
         cell_of[s] = c
         cell_start[c + 1] += 1
     for c in range(nb):
@@ -88,34 +109,54 @@ def bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz):
 def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, fill):
     """Count (``fill`` False) or write (``fill`` True, rows from ``row_start``) the candidate pairs of each sphere.
 
-    A bucket can hold spheres of several cells (hash collisions): a candidate is taken only from
+    Every cell (or bucket) lists its spheres in increasing index, so the scan runs from its end
+    and stops at the first index <= i: the half list costs no test of the other half.  A hashed
+    bucket can hold spheres of several cells (collisions): a candidate is then taken only from
     the cell being scanned, so no pair is found twice.
     """
     m = x.shape[0]
     nb = int(grid[4])
+    nx = int(grid[5])
+    ny = int(grid[6])
+    nz = nb // (nx * ny) if nx > 0 else 0
     for i in prange(m):
         i0 = cell_xyz[i, 0]
         i1 = cell_xyz[i, 1]
         i2 = cell_xyz[i, 2]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        ri = r[i]
+        ci = clump[i]
         k = 0
         base = row_start[i] if fill else 0
         for d2 in range(-1, 2):
+            a2 = i2 + d2
             for d1 in range(-1, 2):
+                a1 = i1 + d1
                 for d0 in range(-1, 2):
                     a0 = i0 + d0
-                    a1 = i1 + d1
-                    a2 = i2 + d2
-                    cc = _bucket(a0, a1, a2, nb)
-                    for q in range(cell_start[cc], cell_start[cc + 1]):
+                    if nx > 0:
+                        if a0 < 0 or a0 >= nx or a1 < 0 or a1 >= ny or a2 < 0 or a2 >= nz:
+                            continue
+                        cc = a0 + nx * (a1 + ny * a2)
+                    else:
+                        cc = _bucket(a0, a1, a2, nb)
+                    q0 = cell_start[cc]
+                    q = cell_start[cc + 1] - 1
+                    while q >= q0:
                         j = cell_list[q]
-                        if j <= i or clump[j] == clump[i]:
+                        q -= 1
+                        if j <= i:
+                            break
+                        if clump[j] == ci:
                             continue
-                        if cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2:
+                        if nx == 0 and (cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2):
                             continue
-                        dx = x[j, 0] - x[i, 0]
-                        dy = x[j, 1] - x[i, 1]
-                        dz = x[j, 2] - x[i, 2]
-                        cut = r[i] + r[j] + skin
+                        dx = x[j, 0] - xi0
+                        dy = x[j, 1] - xi1
+                        dz = x[j, 2] - xi2
+                        cut = ri + r[j] + skin
                         if dx * dx + dy * dy + dz * dz < cut * cut:
                             if fill:
                                 pair_j[base + k] = j
@@ -248,6 +289,8 @@ def wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, bo
     wgrid[2] = lo2
     wgrid[3] = rmax + rw + skin
     wgrid[4] = nb
+    wgrid[5] = 0.0  # always hashed (bin_spheres reads nx = 0)
+    wgrid[6] = 0.0
     bin_spheres(wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz)
 
 

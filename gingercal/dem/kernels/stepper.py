@@ -13,10 +13,9 @@ import types
 
 from numba import njit
 
-from gingercal.dem.kernels.forces import pair_forces, sphere_forces
+from gingercal.dem.kernels.forces import pair_forces, sphere_forces_kick
 from gingercal.dem.kernels.integrate import (
-    gather_kick,
-    kick_drift,
+    kick_drift_place,
     max_of,
     move_wall_bodies,
     place_spheres,
@@ -136,9 +135,9 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         place_spheres(cpos, cquat, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp)
     for k in range(nsteps):
         if not (resume and k == 0):
-            kick_drift(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt)
+            kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, clump_start, soffset,
+                             sx, sx_build, cdisp)
             move_wall_bodies(body_rot, body_pivot, body_vel, body_omega, dt)
-            place_spheres(cpos, cquat, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp)
         disp = math.sqrt(max_of(cdisp))
         wdisp = wall_displacement(body_rot, body_pivot, build_rot, build_pivot, reach)
         if force or 2.0 * disp > skin or disp + wdisp > skin:
@@ -159,11 +158,11 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f,
                     pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
                     epsd_damping, dt, rolling_hist, alpha, vref, kappa)
-        sphere_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
-                      wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
-                      body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion,
-                      restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa)
-        gather_kick(cpos, cquat, cvel, cL, cmass, clump_start, sx, sf, st, cforce, ctorque, g0, g1, g2, dt)
+        sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f,
+                           pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom,
+                           body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star,
+                           beta, mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
+                           alpha, vref, kappa, clump_start, cL, cforce, ctorque, g0, g1, g2)
         if prime:
             break
         info[0] += 1
@@ -204,9 +203,8 @@ rebuild_serial = _serial(rebuild, {"pair_scan": _pair_scan_s, "wall_scan": _wall
                                    "carry_history": _carry_history_s})
 run_steps_serial = _serial(run_steps, {
     "rebuild": rebuild_serial,
-    "kick_drift": _serial(kick_drift),
+    "kick_drift_place": _serial(kick_drift_place),
     "place_spheres": _serial(place_spheres),
     "pair_forces": _serial(pair_forces),
-    "sphere_forces": _serial(sphere_forces),
-    "gather_kick": _serial(gather_kick),
+    "sphere_forces_kick": _serial(sphere_forces_kick),
 })
