@@ -166,7 +166,9 @@ class Simulation:
         # start small (grown inside the run when a rebuild needs more): memory per sphere matters at 1e6
         cap_p = 3 * m + 64
         cap_w = m // 2 + 16 if w["wall_type"].shape[0] else 1
-        ncell = max(64, 2 * m)  # hash buckets (a power of two below this)
+        # cells of the dense grid (used while the spheres' bounding box holds at most this many cells:
+        # a falling column of clumps, a pile in its cylinder) or hash buckets (a power of two below this)
+        ncell = max(64, 8 * m)
         f8 = np.float64
         a: dict[str, np.ndarray] = {}
         a["cpos"] = state.pos.copy()

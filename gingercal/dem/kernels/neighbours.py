@@ -105,6 +105,76 @@ def bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz):
     cell_start[0] = 0
 
 
+@njit(**NJIT, inline="always")
+def _sort_row(keys, lo, hi):
+    # insertion sort of keys[lo:hi] (rows are short): deterministic order and binary-searchable
+    for a in range(lo + 1, hi):
+        v = keys[a]
+        b = a - 1
+        while b >= lo and keys[b] > v:
+            keys[b + 1] = keys[b]
+            b -= 1
+        keys[b + 1] = v
+
+
+@njit(**NJIT, inline="always")
+def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, base, lim):
+    # The candidates j > i of sphere i: returns their number k, writes them (unsorted) to
+    # pair_j[base:base + k] where base + k < lim (lim = 0: count only).  Inlined (no call, no
+    # reference counts) into the parallel two-pass scan and the serial one-pass scan.
+    i0 = cell_xyz[i, 0]
+    i1 = cell_xyz[i, 1]
+    i2 = cell_xyz[i, 2]
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
+    ri = r[i]
+    ci = clump[i]
+    k = 0
+    for d2 in range(-1, 2):
+        a2 = i2 + d2
+        for d1 in range(-1, 2):
+            a1 = i1 + d1
+            for d0 in range(-1, 2):
+                a0 = i0 + d0
+                if nx > 0:
+                    if a0 < 0 or a0 >= nx or a1 < 0 or a1 >= ny or a2 < 0 or a2 >= nz:
+                        continue
+                    cc = a0 + nx * (a1 + ny * a2)
+                else:
+                    cc = _bucket(a0, a1, a2, nb)
+                q0 = cell_start[cc]
+                q = cell_start[cc + 1] - 1
+                while q >= q0:
+                    j = cell_list[q]
+                    q -= 1
+                    if j <= i:
+                        break
+                    if clump[j] == ci:
+                        continue
+                    if nx == 0 and (cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2):
+                        continue
+                    dx = x[j, 0] - xi0
+                    dy = x[j, 1] - xi1
+                    dz = x[j, 2] - xi2
+                    cut = ri + r[j] + skin
+                    if dx * dx + dy * dy + dz * dz < cut * cut:
+                        if base + k < lim:
+                            pair_j[base + k] = j
+                        k += 1
+    return k
+
+
+@njit(**NJIT)
+def _grid_shape(grid):
+    # (number of cells or buckets, nx, ny, nz); nx = ny = nz = 0 for a hashed grid
+    nb = int(grid[4])
+    nx = int(grid[5])
+    ny = int(grid[6])
+    nz = nb // (nx * ny) if nx > 0 else 0
+    return nb, nx, ny, nz
+
+
 @njit(**NJIT_PARALLEL)
 def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, fill):
     """Count (``fill`` False) or write (``fill`` True, rows from ``row_start``) the candidate pairs of each sphere.
@@ -115,63 +185,36 @@ def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz,
     the cell being scanned, so no pair is found twice.
     """
     m = x.shape[0]
-    nb = int(grid[4])
-    nx = int(grid[5])
-    ny = int(grid[6])
-    nz = nb // (nx * ny) if nx > 0 else 0
+    nb, nx, ny, nz = _grid_shape(grid)
     for i in prange(m):
-        i0 = cell_xyz[i, 0]
-        i1 = cell_xyz[i, 1]
-        i2 = cell_xyz[i, 2]
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        xi2 = x[i, 2]
-        ri = r[i]
-        ci = clump[i]
-        k = 0
-        base = row_start[i] if fill else 0
-        for d2 in range(-1, 2):
-            a2 = i2 + d2
-            for d1 in range(-1, 2):
-                a1 = i1 + d1
-                for d0 in range(-1, 2):
-                    a0 = i0 + d0
-                    if nx > 0:
-                        if a0 < 0 or a0 >= nx or a1 < 0 or a1 >= ny or a2 < 0 or a2 >= nz:
-                            continue
-                        cc = a0 + nx * (a1 + ny * a2)
-                    else:
-                        cc = _bucket(a0, a1, a2, nb)
-                    q0 = cell_start[cc]
-                    q = cell_start[cc + 1] - 1
-                    while q >= q0:
-                        j = cell_list[q]
-                        q -= 1
-                        if j <= i:
-                            break
-                        if clump[j] == ci:
-                            continue
-                        if nx == 0 and (cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2):
-                            continue
-                        dx = x[j, 0] - xi0
-                        dy = x[j, 1] - xi1
-                        dz = x[j, 2] - xi2
-                        cut = ri + r[j] + skin
-                        if dx * dx + dy * dy + dz * dz < cut * cut:
-                            if fill:
-                                pair_j[base + k] = j
-                            k += 1
         if fill:
-            # insertion sort of the row by j: deterministic order and binary-searchable
-            for a in range(base + 1, base + k):
-                v = pair_j[a]
-                b = a - 1
-                while b >= base and pair_j[b] > v:
-                    pair_j[b + 1] = pair_j[b]
-                    b -= 1
-                pair_j[b + 1] = v
+            base = row_start[i]
+            k = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, base,
+                          base + counts[i])
+            _sort_row(pair_j, base, base + k)
         else:
-            counts[i] = k
+            counts[i] = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, 0, 0)
+
+
+@njit(**NJIT)
+def pair_scan_once(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, row_start, pair_j):
+    """Serial one-pass :func:`pair_scan`: rows written in order with a running offset; returns the total.
+
+    Writes ``row_start`` always and ``pair_j`` only while the total fits its capacity (a larger
+    total means the caller must grow the arrays and scan again).
+    """
+    m = x.shape[0]
+    nb, nx, ny, nz = _grid_shape(grid)
+    cap = pair_j.shape[0]
+    total = 0
+    for i in range(m):
+        row_start[i] = total
+        k = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, total, cap)
+        if total + k <= cap:
+            _sort_row(pair_j, total, total + k)
+        total += k
+    row_start[m] = total
+    return total
 
 
 @njit(**NJIT)
@@ -294,6 +337,65 @@ def wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, bo
     bin_spheres(wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz)
 
 
+@njit(**NJIT, inline="always")
+def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wall_k, base, lim,
+              wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+    # The wall elements of sphere s closer than the skin: their number k, written (unsorted) to
+    # wall_k[base:base + k] where base + k < lim (lim = 0: count only).
+    nwp = wplain.shape[0]
+    nws = wsph.shape[0]
+    k = 0
+    for e in range(nwp):
+        w = wplain[e]
+        b = wall_body[w]
+        d0 = x[s, 0] - body_pivot[b, 0]
+        d1 = x[s, 1] - body_pivot[b, 1]
+        d2 = x[s, 2] - body_pivot[b, 2]
+        # x_ref = R^T (x - pivot) + pivot0
+        y0 = body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2 + body_pivot0[b, 0]
+        y1 = body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2 + body_pivot0[b, 1]
+        y2 = body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2 + body_pivot0[b, 2]
+        hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
+        if hit:
+            if base + k < lim:
+                wall_k[base + k] = w
+            k += 1
+    if nws > 0:
+        h = wgrid[3]
+        nb = int(wgrid[4])
+        i0 = int(math.floor((x[s, 0] - wgrid[0]) / h))
+        i1 = int(math.floor((x[s, 1] - wgrid[1]) / h))
+        i2 = int(math.floor((x[s, 2] - wgrid[2]) / h))
+        for c2 in range(-1, 2):
+            for c1 in range(-1, 2):
+                for c0 in range(-1, 2):
+                    a0 = i0 + c0
+                    a1 = i1 + c1
+                    a2 = i2 + c2
+                    cc = _bucket(a0, a1, a2, nb)
+                    for q in range(wcell_start[cc], wcell_start[cc + 1]):
+                        e = wcell_list[q]
+                        if wcell_xyz[e, 0] != a0 or wcell_xyz[e, 1] != a1 or wcell_xyz[e, 2] != a2:
+                            continue
+                        w = wsph[e]
+                        b = wall_body[w]
+                        d0 = x[s, 0] - body_pivot[b, 0]
+                        d1 = x[s, 1] - body_pivot[b, 1]
+                        d2 = x[s, 2] - body_pivot[b, 2]
+                        y0 = (body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2
+                              + body_pivot0[b, 0])
+                        y1 = (body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2
+                              + body_pivot0[b, 1])
+                        y2 = (body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2
+                              + body_pivot0[b, 2])
+                        hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
+                        if hit:
+                            if base + k < lim:
+                                wall_k[base + k] = w
+                            k += 1
+    return k
+
+
 @njit(**NJIT_PARALLEL)
 def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, counts,
               row_start, wall_k, fill, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
@@ -302,72 +404,40 @@ def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0
     The elements ``wplain`` (planes, rectangles, cylinders, triangles) are tested one by one; the
     fixed-sphere elements ``wsph`` only from the 27 cells of the grid of :func:`wall_sphere_grid`
     around the sphere (a bed of thousands of wall spheres costs a few tests per particle sphere).
+    Rows with sphere elements are sorted (carry_history looks contacts up by binary search); the
+    plain elements come in increasing order already.
     """
     m = x.shape[0]
-    nwp = wplain.shape[0]
     nws = wsph.shape[0]
-    h = wgrid[3]
-    nb = int(wgrid[4])
     for s in prange(m):
-        k = 0
-        base = row_start[s] if fill else 0
-        for e in range(nwp):
-            w = wplain[e]
-            b = wall_body[w]
-            d0 = x[s, 0] - body_pivot[b, 0]
-            d1 = x[s, 1] - body_pivot[b, 1]
-            d2 = x[s, 2] - body_pivot[b, 2]
-            # x_ref = R^T (x - pivot) + pivot0
-            y0 = body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2 + body_pivot0[b, 0]
-            y1 = body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2 + body_pivot0[b, 1]
-            y2 = body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2 + body_pivot0[b, 2]
-            hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
-            if hit:
-                if fill:
-                    wall_k[base + k] = w
-                k += 1
-        if nws > 0:
-            i0 = int(math.floor((x[s, 0] - wgrid[0]) / h))
-            i1 = int(math.floor((x[s, 1] - wgrid[1]) / h))
-            i2 = int(math.floor((x[s, 2] - wgrid[2]) / h))
-            for c2 in range(-1, 2):
-                for c1 in range(-1, 2):
-                    for c0 in range(-1, 2):
-                        a0 = i0 + c0
-                        a1 = i1 + c1
-                        a2 = i2 + c2
-                        cc = _bucket(a0, a1, a2, nb)
-                        for q in range(wcell_start[cc], wcell_start[cc + 1]):
-                            e = wcell_list[q]
-                            if wcell_xyz[e, 0] != a0 or wcell_xyz[e, 1] != a1 or wcell_xyz[e, 2] != a2:
-                                continue
-                            w = wsph[e]
-                            b = wall_body[w]
-                            d0 = x[s, 0] - body_pivot[b, 0]
-                            d1 = x[s, 1] - body_pivot[b, 1]
-                            d2 = x[s, 2] - body_pivot[b, 2]
-                            y0 = (body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2
-                                  + body_pivot0[b, 0])
-                            y1 = (body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2
-                                  + body_pivot0[b, 1])
-                            y2 = (body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2
-                                  + body_pivot0[b, 2])
-                            hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
-                            if hit:
-                                if fill:
-                                    wall_k[base + k] = w
-                                k += 1
-            if fill:
-                # insertion sort of the row by element: carry_history looks contacts up by binary search
-                for a in range(base + 1, base + k):
-                    v = wall_k[a]
-                    c = a - 1
-                    while c >= base and wall_k[c] > v:
-                        wall_k[c + 1] = wall_k[c]
-                        c -= 1
-                    wall_k[c + 1] = v
-        if not fill:
-            counts[s] = k
+        if fill:
+            base = row_start[s]
+            k = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wall_k,
+                          base, base + counts[s], wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+            if nws > 0:
+                _sort_row(wall_k, base, base + k)
+        else:
+            counts[s] = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot,
+                                  wall_k, 0, 0, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+
+
+@njit(**NJIT)
+def wall_scan_once(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, row_start, wall_k,
+                   wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+    """Serial one-pass :func:`wall_scan` (as :func:`pair_scan_once`); returns the total."""
+    m = x.shape[0]
+    nws = wsph.shape[0]
+    cap = wall_k.shape[0]
+    total = 0
+    for s in range(m):
+        row_start[s] = total
+        k = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wall_k,
+                      total, cap, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+        if nws > 0 and total + k <= cap:
+            _sort_row(wall_k, total, total + k)
+        total += k
+    row_start[m] = total
+    return total
 
 
 @njit(**NJIT)

@@ -26,42 +26,26 @@ from gingercal.dem.kernels.neighbours import (
     carry_history,
     grid_setup,
     pair_scan,
+    pair_scan_once,
     prefix,
     transpose,
     wall_reach,
     wall_scan,
+    wall_scan_once,
     wall_sphere_grid,
 )
 from gingercal.numba_config import NJIT
 
 OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
 
+# True in the serial clone of rebuild (a compile-time constant to Numba): one scan pass instead of two
+_ONE_PASS = False
+
 
 @njit(**NJIT)
-def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr,
-            old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type, wall_body, wall_geom, body_rot,
-            body_pivot0, body_pivot, build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr,
-            old_wstart, old_wk, old_wht, old_whr, sx_build, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start,
-            wcell_list, wcell_xyz, rolling_hist, info):
-    """Rebuild the pair list and the wall candidates, carrying histories over; 0, or GROW if too small."""
-    m = sx.shape[0]
-    grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
-    bin_spheres(sx, grid, cell_of, cell_start, cell_list, cell_xyz)
-    pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, False)
-    wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
-                     wcell_of, wcell_start, wcell_list, wcell_xyz)
-    wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts, wall_start,
-              wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
-    npairs = 0
-    nwall = 0
-    for s in range(m):
-        npairs += counts[s]
-        nwall += wcounts[s]
-    if npairs > pair_j.shape[0] or nwall > wall_k.shape[0]:
-        info[3] = npairs
-        info[4] = nwall
-        return GROW
-    # keep the old lists for the history lookup
+def _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
+                old_wstart, old_wk, old_wht, old_whr, rolling_hist):
+    # copy the current pair and wall-contact lists with their histories (the history lookup of a rebuild)
     for s in range(m + 1):
         old_start[s] = row_start[s]
         old_wstart[s] = wall_start[s]
@@ -79,13 +63,66 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
         if rolling_hist:
             for k in range(3):
                 old_whr[p, k] = whr[p, k]
-    prefix(counts, row_start)
-    pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, True)
+
+
+@njit(**NJIT)
+def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr,
+            old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type, wall_body, wall_geom, body_rot,
+            body_pivot0, body_pivot, build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr,
+            old_wstart, old_wk, old_wht, old_whr, sx_build, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start,
+            wcell_list, wcell_xyz, rolling_hist, info):
+    """Rebuild the pair list and the wall candidates, carrying histories over; 0, or GROW if too small.
+
+    The parallel build counts every row first, then fills; the serial build (``_ONE_PASS``) scans
+    once with running offsets after keeping a copy of the current lists, and puts that copy back
+    when the new lists do not fit: either way GROW leaves the lists and histories as they were.
+    """
+    m = sx.shape[0]
+    grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
+    bin_spheres(sx, grid, cell_of, cell_start, cell_list, cell_xyz)
+    wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
+                     wcell_of, wcell_start, wcell_list, wcell_xyz)
+    if _ONE_PASS:
+        _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
+                    old_wstart, old_wk, old_wht, old_whr, rolling_hist)
+        npairs = pair_scan_once(sx, sr, sclump, skin, grid, cell_start, cell_list, cell_xyz, row_start, pair_j)
+        nwall = wall_scan_once(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot,
+                               wall_start, wall_k, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+        if npairs > pair_j.shape[0] or nwall > wall_k.shape[0]:
+            for s in range(m + 1):
+                row_start[s] = old_start[s]
+                wall_start[s] = old_wstart[s]
+            for p in range(row_start[m]):
+                pair_j[p] = old_j[p]
+            for p in range(wall_start[m]):
+                wall_k[p] = old_wk[p]
+            info[3] = npairs
+            info[4] = nwall
+            return GROW
+    else:
+        pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
+                  False)
+        wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
+                  wall_start, wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+        npairs = 0
+        nwall = 0
+        for s in range(m):
+            npairs += counts[s]
+            nwall += wcounts[s]
+        if npairs > pair_j.shape[0] or nwall > wall_k.shape[0]:
+            info[3] = npairs
+            info[4] = nwall
+            return GROW
+        _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
+                    old_wstart, old_wk, old_wht, old_whr, rolling_hist)
+        prefix(counts, row_start)
+        pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
+                  True)
+        prefix(wcounts, wall_start)
+        wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
+                  wall_start, wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
     carry_history(row_start, pair_j, old_start, old_j, m, old_ht, old_hr, ht, hr, rolling_hist)
     transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist)
-    prefix(wcounts, wall_start)
-    wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts, wall_start,
-              wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
     carry_history(wall_start, wall_k, old_wstart, old_wk, m, old_wht, old_whr, wht, whr, rolling_hist)
     for s in range(m):
         for k in range(3):
@@ -200,7 +237,7 @@ _pair_scan_s = _serial(pair_scan)
 _wall_scan_s = _serial(wall_scan)
 _carry_history_s = _serial(carry_history)
 rebuild_serial = _serial(rebuild, {"pair_scan": _pair_scan_s, "wall_scan": _wall_scan_s,
-                                   "carry_history": _carry_history_s})
+                                   "carry_history": _carry_history_s, "_ONE_PASS": True})
 run_steps_serial = _serial(run_steps, {
     "rebuild": rebuild_serial,
     "kick_drift_place": _serial(kick_drift_place),
