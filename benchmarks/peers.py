@@ -6,13 +6,17 @@ packing, settle in a ∅300 mm cylinder, lift it at 1 m/s, settle to 4 s: steppi
 and the repose angle from the shared analysis script), S3 (500 clumps of the shared 10-sphere
 template, 0.5 s: stepping time).  Stepping time excludes set-up and compilation, as for the peers.
 
-This version times gingercal only. It says whether ``liggghts`` is on the PATH and prints the
-figures the peers gave on this machine (shared/peers/results-2026-12-14.json) for reference; to
-compare in one session, run the peers' own decks beside it (shared/peers/README.md:
-``liggghts/run_s2.sh 2000 1 4.0 DIR`` and ``run_s3.sh 1 0.5 DIR`` from a copy of shared/peers).
-Driving those decks from here, alternated with gingercal's runs, is still to be done.
+When ``liggghts`` is on the PATH, the peers' own decks (shared/peers/liggghts, run from a copy of
+shared/peers in a temporary folder) run on S2 and S3, serial and ``mpirun -np 2`` (when ``mpirun``
+is there), alternated with gingercal's runs: each repeat runs gingercal, then LIGGGHTS serial, then
+LIGGGHTS -np 2.  LIGGGHTS' stepping time is the sum of its "Loop time" lines (as the peers'
+collect_results.py), per sphere-step.  The bar of the engine issue is printed with the ratio
+gingercal / bar (<= 1 meets it): half of the faster LIGGGHTS configuration's median.  Without
+LIGGGHTS the script says so and prints the figures the peers gave on this machine
+(shared/peers/results-2026-12-14.json) for reference.  Yade is not driven from here.
 
 Run:  .venv/bin/python benchmarks/peers.py [--scenes s1 s2 s3] [--n 2000 8000] [--seeds 1] [--repeats 3]
+      [--no-peer] [--peer-np 1 2]
 """
 
 from __future__ import annotations
@@ -193,6 +197,79 @@ def liggghts_available() -> bool:
     return shutil.which("liggghts") is not None
 
 
+class Liggghts:
+    """The peers' LIGGGHTS decks, run from a copy of shared/peers under ``workdir`` (they write runs/ beside themselves)."""
+
+    def __init__(self, workdir: Path) -> None:
+        self.root = workdir / "peers"
+        if not self.root.exists():
+            shutil.copytree(PEERS, self.root)
+            for f in self.root.rglob("*"):  # the shared copy is read-only
+                f.chmod(0o755 if f.is_dir() or f.suffix == ".sh" else 0o644)
+        self.count = 0
+
+    @staticmethod
+    def ranks(wanted: list[int]) -> list[int]:
+        """The rank counts that can run here (``mpirun`` is needed above 1)."""
+        return [k for k in wanted if k == 1 or shutil.which("mpirun") is not None]
+
+    def _init(self, n: int) -> None:
+        init = self.root / "runs" / f"init_{n}"
+        if not (init / "init.data").exists():
+            subprocess.run([sys.executable, str(self.root / "common" / "gen_init.py"), str(n), str(init)], check=True,
+                           capture_output=True)
+
+    @staticmethod
+    def _loops(run: Path) -> list[tuple[float, int, int]]:
+        import re
+
+        txt = (run / "screen.txt").read_text(errors="replace")
+        if "ERROR" in txt:
+            raise RuntimeError(f"LIGGGHTS failed in {run}: " + re.search(r"ERROR.*", txt).group(0))
+        return [(float(a), int(b), int(c)) for a, b, c in
+                re.findall(r"Loop time of ([\d.e+-]+) on \d+ procs for (\d+) steps with (\d+) atoms", txt)]
+
+    def s2(self, n: int, ranks: int, total: float) -> dict:
+        """One S2 run (seed 12345, the shared packing); stepping time = sum of the loop times."""
+        self._init(n)
+        self.count += 1
+        run = self.root / "runs" / f"h_s2_N{n}_np{ranks}_{self.count}"
+        subprocess.run(["bash", str(self.root / "liggghts" / "run_s2.sh"), str(n), str(ranks), str(total), str(run)],
+                       check=True, capture_output=True, cwd=self.root)
+        loops = self._loops(run)
+        steps = sum(lp[1] for lp in loops)
+        loop_s = sum(lp[0] for lp in loops)
+        return {"n": n, "ranks": ranks, "steps": steps, "loop_s": loop_s, "per_sphere_step_s": loop_s / (n * steps)}
+
+    def s3(self, ranks: int, total: float) -> dict:
+        """One S3 run; the timed run is the last loop (after the one-step insertion run), per sphere."""
+        self._init(2000)  # run_s3.sh takes the cylinder mesh from runs/init_2000
+        self.count += 1
+        run = self.root / "runs" / f"h_s3_np{ranks}_{self.count}"
+        subprocess.run(["bash", str(self.root / "liggghts" / "run_s3.sh"), str(ranks), str(total), str(run)],
+                       check=True, capture_output=True, cwd=self.root)
+        loop_s, steps, nsph = self._loops(run)[-1]
+        return {"ranks": ranks, "steps": steps, "spheres": nsph, "loop_s": loop_s,
+                "per_sphere_step_s": loop_s / (nsph * steps)}
+
+
+def _bar_line(label: str, ours: list[float], peer: dict[int, list[float]], fraction: float = 0.5) -> dict:
+    """Print gingercal's median against ``fraction`` x the faster LIGGGHTS configuration's median."""
+    g = statistics.median(ours)
+    meds = {k: statistics.median(v) for k, v in peer.items() if v}
+    for k, v in meds.items():
+        print(f"{label}: LIGGGHTS {'serial' if k == 1 else f'mpirun -np {k}'} median {v:.3e} s/sphere-step over "
+              f"{len(peer[k])} runs; gingercal / LIGGGHTS = {g / v:.2f}")
+    if not meds:
+        return {}
+    best = min(meds, key=meds.get)
+    bar = fraction * meds[best]
+    verdict = "meets" if g <= bar else "misses"
+    print(f"{label}: bar = {fraction} x LIGGGHTS {'serial' if best == 1 else f'-np {best}'} = {bar:.3e}; gingercal "
+          f"median {g:.3e} = {g / bar:.2f} x the bar ({verdict} it)")
+    return {"liggghts_median_s": {str(k): v for k, v in meds.items()}, "bar_s": bar, "ratio_to_bar": g / bar}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="+", default=["s1", "s2", "s3"])
@@ -202,17 +279,25 @@ def main(argv=None) -> int:
     ap.add_argument("--rolling", default="cdt_liggghts", help="rolling model (LIGGGHTS' variant to compare like with like)")
     ap.add_argument("--total", type=float, default=4.0, help="S2 simulated time, s")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--no-peer", action="store_true", help="do not run LIGGGHTS even when it is installed")
+    ap.add_argument("--peer-np", type=int, nargs="+", default=[1, 2], help="LIGGGHTS rank counts (mpirun above 1)")
+    ap.add_argument("--s3-total", type=float, default=0.5, help="S3 simulated time, s")
     args = ap.parse_args(argv)
-    if liggghts_available():
-        print("LIGGGHTS found: run its decks from a copy of shared/peers beside these runs "
-              "(shared/peers/run_all.sh); this script times gingercal only in this version.")
+    peer = liggghts_available() and not args.no_peer
+    if peer:
+        ranks = Liggghts.ranks(args.peer_np)
+        print(f"LIGGGHTS found ({shutil.which('liggghts')}): its decks run alternated with gingercal's, ranks {ranks}"
+              + ("" if ranks == args.peer_np else " (mpirun not found: serial only)"))
     else:
-        print("LIGGGHTS is not installed here (`apt-get install liggghts`); gingercal runs alone. "
-              "Reference figures measured by the peers on this machine (idle): S2 N=2000 LIGGGHTS -np 2 2.3e-7, "
+        ranks = []
+        print(("LIGGGHTS runs skipped (--no-peer)" if args.no_peer else
+               "LIGGGHTS is NOT installed here (`apt-get install liggghts`): gingercal runs alone, no ratio is measured")
+              + ". Reference figures measured by the peers on this machine (idle): S2 N=2000 LIGGGHTS -np 2 2.3e-7, "
               "serial 3.4e-7 s/sphere-step; N=8000 -np 2 2.8e-7; S3 Yade -j2 5.7e-7 (shared/spec/peers.md).")
     res: dict = {"rolling_model": args.rolling}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
+        lg = Liggghts(work) if peer else None
         if "s1" in args.scenes:
             r = s1(args.rolling)
             res["s1"] = r
@@ -223,6 +308,7 @@ def main(argv=None) -> int:
             res["s2"] = []
             for n in args.n:
                 times, angles = [], []
+                peer_times: dict[int, list[float]] = {nr: [] for nr in ranks}
                 for k in range(max(args.repeats, args.seeds) if n == args.n[0] else args.repeats):
                     seed = 12345 + (k if k < args.seeds else 0)
                     r = s2(n, seed, args.rolling, work, args.total)
@@ -232,16 +318,39 @@ def main(argv=None) -> int:
                     print(f"S2 N={n} seed {seed}: {r['per_sphere_step_s']:.3e} s/sphere-step ({r['steps']} steps, "
                           f"stepping {r['stepping_s']:.1f} s, first call {r['first_call_s']:.2f} s)"
                           + (f", angle {angles[-1]:.1f} deg" if k < len(angles) else ""), flush=True)
+                    for nr in ranks if k < args.repeats else []:
+                        p = lg.s2(n, nr, args.total)
+                        peer_times[nr].append(p["per_sphere_step_s"])
+                        print(f"S2 N={n} LIGGGHTS {'serial' if nr == 1 else f'-np {nr}'}: "
+                              f"{p['per_sphere_step_s']:.3e} s/sphere-step ({p['steps']} steps, loop {p['loop_s']:.1f} s)",
+                              flush=True)
                 row = {"n": n, "median_per_sphere_step_s": statistics.median(times), "runs": times, "angles_deg": angles}
                 if len(angles) > 1:
                     row["angle_mean_deg"] = statistics.mean(angles)
                     row["angle_sem_deg"] = statistics.stdev(angles) / math.sqrt(len(angles))
                 res["s2"].append(row)
                 print(f"S2 N={n}: median {row['median_per_sphere_step_s']:.3e} s/sphere-step over {len(times)} runs")
+                if ranks:
+                    row["peer"] = _bar_line(f"S2 N={n}", times, peer_times)
+                    row["liggghts_runs"] = {str(k): v for k, v in peer_times.items()}
         if "s3" in args.scenes:
-            times = [s3(args.rolling)["per_sphere_step_s"] for _ in range(args.repeats)]
+            times = []
+            peer_times = {nr: [] for nr in ranks}
+            for _ in range(args.repeats):
+                times.append(s3(args.rolling, args.s3_total)["per_sphere_step_s"])
+                print(f"S3 gingercal: {times[-1]:.3e} s/sphere-step", flush=True)
+                for nr in ranks:
+                    p = lg.s3(nr, args.s3_total)
+                    peer_times[nr].append(p["per_sphere_step_s"])
+                    print(f"S3 LIGGGHTS {'serial' if nr == 1 else f'-np {nr}'}: {p['per_sphere_step_s']:.3e} "
+                          f"s/sphere-step ({p['spheres']} spheres, {p['steps']} steps)", flush=True)
             res["s3"] = {"median_per_sphere_step_s": statistics.median(times), "runs": times}
             print(f"S3 500 clumps x 10: median {statistics.median(times):.3e} s/sphere-step over {len(times)} runs")
+            if ranks:
+                # the issue's S3 bar is the stricter of half of LIGGGHTS' faster configuration and a tenth of
+                # Yade's (5.7e-8 from the peers' own figures; Yade is not run here)
+                res["s3"]["peer"] = _bar_line("S3", times, peer_times)
+                res["s3"]["liggghts_runs"] = {str(k): v for k, v in peer_times.items()}
     if args.json:
         args.json.write_text(json.dumps(res, indent=2, default=float))
     return 0
