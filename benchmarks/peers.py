@@ -198,7 +198,7 @@ def liggghts_available() -> bool:
 
 
 class Liggghts:
-    """The peers' LIGGGHTS decks, run from a copy of shared/peers under ``workdir`` (they write runs/ beside themselves)."""
+    """The peers' LIGGGHTS decks, run from a copy of shared/peers under ``workdir`` (they write runs/ there)."""
 
     def __init__(self, workdir: Path) -> None:
         self.root = workdir / "peers"
@@ -291,7 +291,8 @@ def main(argv=None) -> int:
     else:
         ranks = []
         print(("LIGGGHTS runs skipped (--no-peer)" if args.no_peer else
-               "LIGGGHTS is NOT installed here (`apt-get install liggghts`): gingercal runs alone, no ratio is measured")
+               "LIGGGHTS is NOT installed here (`apt-get install liggghts`): gingercal runs alone, "
+               "no ratio is measured")
               + ". Reference figures measured by the peers on this machine (idle): S2 N=2000 LIGGGHTS -np 2 2.3e-7, "
               "serial 3.4e-7 s/sphere-step; N=8000 -np 2 2.8e-7; S3 Yade -j2 5.7e-7 (shared/spec/peers.md).")
     res: dict = {"rolling_model": args.rolling}
@@ -322,7 +323,8 @@ def main(argv=None) -> int:
                         p = lg.s2(n, nr, args.total)
                         peer_times[nr].append(p["per_sphere_step_s"])
                         print(f"S2 N={n} LIGGGHTS {'serial' if nr == 1 else f'-np {nr}'}: "
-                              f"{p['per_sphere_step_s']:.3e} s/sphere-step ({p['steps']} steps, loop {p['loop_s']:.1f} s)",
+                              f"{p['per_sphere_step_s']:.3e} s/sphere-step ({p['steps']} steps, "
+                              f"loop {p['loop_s']:.1f} s)",
                               flush=True)
                 row = {"n": n, "median_per_sphere_step_s": statistics.median(times), "runs": times, "angles_deg": angles}
                 if len(angles) > 1:
