@@ -91,24 +91,9 @@ def build(ctx, statuses) -> Document:
             "calibration; a value from the response-surface solve has no CI because it is one point of a solution "
             "set (see Solution)."))
     _bench(doc, ctx)
-    if "check" in rec:
-        _check(doc, ctx)
-    if "fill" in rec:
-        _clump(doc, ctx)
-    if "repose-image" in rec:
-        _photos(doc, ctx)
-    if "ascent" in rec:
-        _ascent(doc, ctx)
-    if "bbd" in rec:
-        _bbd(doc, ctx)
-    if "fit" in rec:
-        _fit(doc, ctx)
-    if "validate" in rec:
-        _validate(doc, ctx)
-    if "search" in rec:
-        _search(doc, ctx)
-    if "diagnose" in rec:
-        _diagnose(doc, ctx)
+    for step, section in SECTIONS:
+        if step in rec:
+            section(doc, ctx)
     doc.add(Heading("Steps of this run"), Table(
         ("step", "status", "seconds", "folder"),
         rows([(s.name, s.status, round(s.seconds, 1), s.folder) for s in statuses] + [("report", "ran", None, "")]),
@@ -406,6 +391,11 @@ def _diagnose(doc: Document, ctx) -> None:
                        "effect; ranking with its uncertainty."))
     if "report" in rec.outputs:
         doc.add(Para(f"The diagnosis' own report: {rec.outputs['report']}."))
+
+
+#: The report's sections after the bench tests, in order, each written when its step has a record.
+SECTIONS = (("check", _check), ("fill", _clump), ("repose-image", _photos), ("ascent", _ascent), ("bbd", _bbd),
+            ("fit", _fit), ("validate", _validate), ("search", _search), ("diagnose", _diagnose))
 
 
 def _estimate(r: dict) -> str:
