@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import re
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -226,6 +227,18 @@ def observation_key(o: Observation) -> tuple:
     return (o.name, o.scene, tuple(sorted(o.options.items())), o.observable)
 
 
+def observation_seed(seed: int, name: str) -> int:
+    """The scene seed of observation ``name`` in a study seeded ``seed``.
+
+    Each observation gets a stream of its own, so the simulation errors of different observations'
+    means are independent (the gap test's chi-square assumes it; with one seed for all, drops from
+    two heights shared their orientations and their errors correlated at r = 0.99).  The seed does
+    not depend on the model point: every point sees the same orientations (common random numbers),
+    which the finite differences and the candidates' comparisons need.
+    """
+    return int(seed) * 2 ** 32 + zlib.crc32(name.encode("utf-8"))
+
+
 def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=-]+", "_", s)[:48]
 
@@ -265,9 +278,10 @@ class Evaluator:
 
     def _spec(self, i: int, point: Point, repeats: int, seed: int) -> RunSpec:
         params = {"obs": float(i), **point.params()}
-        h = hashlib.sha256((self._identity + json.dumps([self.keys[i], params, repeats, seed], sort_keys=True,
+        sd = observation_seed(seed, self.keys[i][0])
+        h = hashlib.sha256((self._identity + json.dumps([self.keys[i], params, repeats, sd], sort_keys=True,
                                                         default=str)).encode()).hexdigest()[:16]
-        return RunSpec(f"{_slug(self.keys[i][0])}.{_slug(point.label)}.{h}", params, seed)
+        return RunSpec(f"{_slug(self.keys[i][0])}.{_slug(point.label)}.{h}", params, sd)
 
     def run(self, points: Sequence[Point], observations: Sequence[int] | None = None, repeats: int | None = None,
             seed: int | None = None) -> dict[tuple[str, str], np.ndarray]:
@@ -298,4 +312,5 @@ class Evaluator:
 
 
 __all__ = ["Evaluator", "ModelSpec", "ObservationTask", "Point", "PROPERTY_BOUNDS", "REFIT_PROPERTIES",
-           "build_context", "calibrated_theta", "refit_prior_sd", "observation_key", "pair_key", "simulate_observation"]
+           "build_context", "calibrated_theta", "refit_prior_sd", "observation_key", "observation_seed", "pair_key",
+           "simulate_observation"]
