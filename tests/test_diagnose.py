@@ -295,3 +295,18 @@ def test_cli_twin_then_run_writes_every_output(tmp_path, cli):
             "--json", tmp_path / "d2.json")
     assert r.exit_code == 0
     assert json.loads((tmp_path / "d2.json").read_text())["cost"]["simulations_run"] == 0
+
+
+def test_each_observation_has_its_own_seed_and_every_point_the_same(tmp_path, cli):
+    # independent simulation errors across observations (the chi-square of the gap test assumes them),
+    # common random numbers across model points (the finite differences and candidate comparisons need them)
+    from gingercal.diagnose.model import Evaluator, ModelSpec, Point, observation_seed
+
+    study = drop_template(tmp_path, cli)
+    ev = Evaluator(ModelSpec.of(study, tmp_path / "cache"), study.observations, 3, study.seed, tmp_path / "cache")
+    base, moved = Point("baseline"), Point("e", theta=(("particle-steel.restitution", 0.5),))
+    seeds = {(p.label, i): ev._spec(i, p, 3, study.seed).seed for p in (base, moved) for i in range(3)}
+    assert len({seeds[("baseline", i)] for i in range(3)}) == 3
+    assert all(seeds[("baseline", i)] == seeds[("e", i)] for i in range(3))
+    assert seeds[("baseline", 0)] == observation_seed(study.seed, "drop_150") != observation_seed(study.seed + 1,
+                                                                                                  "drop_150")
