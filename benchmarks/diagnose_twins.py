@@ -11,6 +11,8 @@ verdict, where the withheld effect ranked, its strength estimate and 95 % CI, an
     .venv/bin/python benchmarks/diagnose_twins.py --out results/twins [--cases speed_restitution,none:0,...]
         [--levels 4] [--verify 3] [--repeats 8] [--workers 2]
 
+A case is EFFECT (at its strength below, twin seed 11), EFFECT=STRENGTH, none:SEED or EFFECT:SEED.
+
 Acceptance of issue 8: six effects ranked first in >= 5, held-out gap -70 % or more, strength inside the CI;
 null twins "no significant gap" in >= 4 of 5 seeds; the out-of-library twin not confidently misattributed.
 """
@@ -33,12 +35,12 @@ from gingercal.diagnose.twin import make_twin  # noqa: E402
 #: effect -> hidden strength, each chosen to move some observed mean by >= 3 SE of the bench mean (30 repeats) against
 #: the baseline with common random numbers (the sensitivity check of docs/diagnose.md, "Twin strengths"):
 #: resolution 40 and rolling_model 0.30 moved no mean by more than 1.7 and 2.7 SE, so the bench piece is made
-#: bumpier than the model (a 12-sphere fill; drop_900 +10 SE expected, between the 8- and 17-sphere levels' +17
-#: and +6) and the rolling spring-dashpot nearly undamped (0.1; roll_45_downhill +6.6 SE at 0.05);
-#: population acts on spreads, not means: at its bound 0.30 no mean moves by more than 1.9 SE (roll_45_downhill)
+#: bumpier than the model (an 8-sphere fill, drop_900 +17 SE; at 12 spheres, +5 SE on the bench, the re-fitted
+#: baseline absorbed the gap) and the rolling spring-dashpot nearly undamped (0.1; roll_45_downhill +6.6 SE at 0.05);
+#: population 0.2 (each dimension's SD 20 %, the lab's pieces 15-18 %): drop_900 +14, drop_150 +7 SE
 STRENGTHS = {
-    "population": 0.30,
-    "resolution": 12.0,
+    "population": 0.20,
+    "resolution": 8.0,
     "speed_restitution": 0.15,
     "rolling_model": 0.10,
     "anisotropic_friction": 1.3,
@@ -48,10 +50,11 @@ DEFAULT_CASES = [*STRENGTHS, "none:0", "none:1", "none:2", "none:3", "none:4", "
 
 
 def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOptions, workers) -> dict:
-    name, _, seed = case.partition(":")
+    spec, _, seed = case.partition(":")
     seed = int(seed or 11)
-    strength = STRENGTHS.get(name)
-    folder = out / case.replace(":", "_seed")
+    name, _, value = spec.partition("=")
+    strength = float(value) if value else STRENGTHS.get(name)
+    folder = out / case.replace(":", "_seed").replace("=", "_")
     t0 = time.perf_counter()
     tw = make_twin(template, folder, name, strength, seed=seed, cache=cache, workers=workers)
     t1 = time.perf_counter()

@@ -310,3 +310,28 @@ def test_each_observation_has_its_own_seed_and_every_point_the_same(tmp_path, cl
     assert all(seeds[("baseline", i)] == seeds[("e", i)] for i in range(3))
     assert seeds[("baseline", 0)] == observation_seed(study.seed, "drop_150") != observation_seed(study.seed + 1,
                                                                                                   "drop_150")
+
+
+def test_stretched_piece_is_the_stretched_solid():
+    # a solid sphere stretched by (a0, a1, a2) is an ellipsoid: m' = m a0 a1 a2, I_x = m'/5 (b² + c²) ...;
+    # the axes come back ordered longest first, as a proper rotation
+    from gingercal.dem.state import ClumpTemplate
+    from gingercal.diagnose.effects import stretched_piece
+    from gingercal.scenes.base import Piece
+
+    R, m = 0.01, 0.005
+    centres = np.array([[0.002, 0.0, 0.0], [0.0, 0.003, 0.0], [0.0, 0.0, 0.001]])
+    p = Piece(ClumpTemplate(centres, np.full(3, R), m, np.full(3, 0.4 * m * R * R)), "s", np.full(3, 2 * R))
+    for a in ([2.0, 1.0, 1.0], [1.0, 2.0, 0.5], [0.5, 1.0, 1.5]):
+        q = stretched_piece(p, a)
+        ax = np.sort(np.array(a) * R)[::-1]
+        mm = m * np.prod(a)
+        assert q.template.mass == pytest.approx(mm)
+        assert q.dimensions == pytest.approx(2 * ax)
+        expect = mm / 5 * np.array([ax[1] ** 2 + ax[2] ** 2, ax[0] ** 2 + ax[2] ** 2, ax[0] ** 2 + ax[1] ** 2])
+        assert q.template.inertia == pytest.approx(expect)
+        assert q.template.radii == pytest.approx(np.full(3, R * np.prod(a) ** (1 / 3)))
+        # the same points, rotated: distances from the centre and the handedness of the three are kept
+        c = q.template.centres
+        assert np.sort(np.linalg.norm(c, axis=1)) == pytest.approx(np.sort(np.linalg.norm(centres * a, axis=1)))
+        assert np.linalg.det(c) == pytest.approx(np.linalg.det(centres * a))

@@ -134,11 +134,28 @@ def _engine_field(ctx: RunContext, field: str, value, effect: str) -> None:
     ctx.engine = dataclasses.replace(ctx.engine, **{field: value})
 
 
-def scaled_piece(p: Piece, s: float) -> Piece:
-    """``p`` scaled by the length factor ``s`` (same density: mass s³, inertia s⁵)."""
+def stretched_piece(p: Piece, a) -> Piece:
+    """``p`` stretched by the factors ``a`` (3,) along its body axes, the same solid density.
+
+    An affine stretch of a solid keeps its principal frame: mass scales by a₀a₁a₂ and each second
+    moment S_k = ∫x_k² dm by a_k² a₀a₁a₂ (I_x = S_y + S_z ...).  The sphere centres stretch with the
+    body, the radii by the mean factor (a₀a₁a₂)^⅓.  When the stretch reorders the dimensions, the
+    axes are permuted back (x longest, z shortest; a proper rotation), as the scenes expect.
+    """
     t = p.template
-    return Piece(ClumpTemplate(t.centres * s, t.radii * s, t.mass * s ** 3, t.inertia * s ** 5), f"{p.name}*{s:.3f}",
-                 p.dimensions * s)
+    a = np.asarray(a, dtype=np.float64)
+    vol = float(np.prod(a))
+    second = 0.5 * float(np.sum(t.inertia)) - t.inertia          # S_k of the template
+    second = second * a ** 2 * vol
+    inertia = float(np.sum(second)) - second
+    dims = p.dimensions * a
+    order = np.argsort(-dims, kind="stable")
+    sign = np.ones(3)
+    if round(np.linalg.det(np.eye(3)[order])) < 0:
+        sign[2] = -1.0                                            # keep the frame right-handed
+    centres = t.centres * a
+    return Piece(ClumpTemplate(centres[:, order] * sign, t.radii * vol ** (1.0 / 3.0), t.mass * vol, inertia[order]),
+                 f"{p.name}*[{a[0]:.3f},{a[1]:.3f},{a[2]:.3f}]", dims[order])
 
 
 def _population(ctx: RunContext, sigma: float) -> None:
@@ -147,10 +164,10 @@ def _population(ctx: RunContext, sigma: float) -> None:
     if ctx.scene == "repose":
         ctx.options = dict(ctx.options, scale_spread=float(min(sigma, 0.49)))
         return
-    # the size factor of repeat i is fixed by (seed, i): every model point sees the same pieces (common random numbers)
-    z = np.random.default_rng([int(ctx.seed), 7919]).standard_normal(ctx.repeats)
+    # the factors of repeat i are fixed by (seed, i): every model point sees the same pieces (common random numbers)
+    z = np.random.default_rng([int(ctx.seed), 7919]).standard_normal((ctx.repeats, 3))
     base = ctx.pieces
-    ctx.pieces = [scaled_piece(base[i % len(base)], float(math.exp(sigma * z[i] - 0.5 * sigma ** 2)))
+    ctx.pieces = [stretched_piece(base[i % len(base)], np.exp(sigma * z[i] - 0.5 * sigma ** 2))
                   for i in range(ctx.repeats)]
 
 
@@ -210,10 +227,12 @@ def _lift_speed(ctx: RunContext, v: float) -> None:
 
 
 LIBRARY: dict[str, Effect] = {e.name: e for e in [
-    Effect("population", "Shape and size population instead of one template", "size_sd", "1 (log-normal SD of the "
-           "length scale)", 0.0, 0.30, 0.0, "linear", False,
-           "Real pieces differ in size (and shape); one template has none of the bench's piece-to-piece spread, so the "
-           "simulated spread of every test is too narrow and size-dependent observables are biased.", _population),
+    Effect("population", "Shape and size population instead of one template", "dimension_sd", "1 (log-normal SD "
+           "of each principal dimension)", 0.0, 0.30, 0.0, "linear", False,
+           "Real pieces differ in length, width and thickness (the lab's 200 pieces: SD 15-18 % of each mean); one "
+           "template has neither their spread of sizes nor of aspect ratios, so the simulated spread of every test is "
+           "too narrow and the shape-dependent means (how far a piece rolls, where it sticks on a tilt, how it "
+           "rebounds) are those of one shape, not of the mix.", _population),
     Effect("resolution", "Clump resolution / surface bumpiness", "spheres", "spheres per clump", 8.0, 80.0, None,
            "log", True,
            "A coarse clump is bumpy: the dimples between spheres act as extra rolling and sliding resistance, so a "
@@ -250,4 +269,5 @@ def get_effect(name: str) -> Effect:
         raise InputError(f"unknown effect {name!r}; the library has {', '.join(LIBRARY)}") from None
 
 
-__all__ = ["LIBRARY", "Effect", "EffectUnavailable", "RunContext", "get_effect", "refilled_piece", "scaled_piece"]
+__all__ = ["LIBRARY", "Effect", "EffectUnavailable", "RunContext", "get_effect", "refilled_piece",
+           "stretched_piece"]
