@@ -511,7 +511,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
 
 def _verdict(significant: bool, gt: A.GapTest, ranking: list, alpha: float, has_holdout: bool) -> dict:
     p_gap = gt.p
-    stat = (f"gap test p = {p_gap:.3g}: likelihood ratio of the best candidate ({gt.best}) "
+    stat = (f"gap test p = {p_gap:.3g}: the largest candidate likelihood ratio, {gt.best}'s "
             f"Δχ² = {gt.delta.get(gt.best, math.nan):.3g}, p = {gt.p_lrt:.3g} over {len(gt.delta)} candidates; "
             f"re-fitted baseline χ² = {gt.chi2_base:.3g} on {gt.n} means, p = {gt.p_fit:.3g}")
     if not significant:
@@ -526,7 +526,7 @@ def _verdict(significant: bool, gt: A.GapTest, ranking: list, alpha: float, has_
                 (not has_holdout or not math.isfinite(best["holdout_gap_reduction"]) or best["holdout_gap_reduction"] >= 0.5))
     if not explains:
         return {"kind": "no_candidate", "p_gap": p_gap, "best_tried": best["effect"],
-                "text": f"A significant gap ({stat}) that no candidate explains: the best, {best['effect']}, "
+                "text": f"A significant gap ({stat}) that no candidate explains: the best-ranked, {best['effect']}, "
                         f"leaves a fit p = {best['p_fit']:.3g} on the means, its own likelihood ratio p = "
                         f"{best['p_lrt']:.3g}, P(score > 0) = {best['p_score_positive']:.2f} and a held-out gap "
                         f"reduction of {_pct(best['holdout_gap_reduction'])}. The cause is outside the library."}
