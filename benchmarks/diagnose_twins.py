@@ -37,7 +37,8 @@ from gingercal.diagnose.twin import make_twin  # noqa: E402
 #: resolution 40 and rolling_model 0.30 moved no mean by more than 1.7 and 2.7 SE, so the bench piece is made
 #: bumpier than the model (an 8-sphere fill, drop_900 +17 SE; at 12 spheres, +5 SE on the bench, the re-fitted
 #: baseline absorbed the gap) and the rolling spring-dashpot nearly undamped (0.1; roll_45_downhill +6.6 SE at 0.05);
-#: population 0.2 (each dimension's SD 20 %, the lab's pieces 15-18 %): drop_900 +14, drop_150 +7 SE
+#: population 0.2 (each dimension's SD 20 %, the lab's pieces 15-18 %): drop_900 +14, drop_150 +7 SE with twin
+#: seed 0 (the lying drops are heavy-tailed: the seed-11 case's bench gave a largest z of 4.1)
 STRENGTHS = {
     "population": 0.20,
     "resolution": 8.0,
