@@ -77,6 +77,7 @@ class Simulation:
         self.settings = settings or EngineSettings()
         self.materials = materials
         self.warnings: list[str] = []
+        self._args: list | None = None  # run_steps' array arguments (see _kernel_args)
         if _restore is not None:
             self.a = _restore["arrays"]
             if "wplain" not in self.a:  # a checkpoint from before the fixed-sphere walls
@@ -264,7 +265,16 @@ class Simulation:
         """Whether the parallel kernels run (see EngineSettings.parallel)."""
         if self.settings.parallel is not None:
             return self.settings.parallel
-        return numba.get_num_threads() > 1 and self.a["sr"].shape[0] >= PARALLEL_MIN_SPHERES
+        return self.a["sr"].shape[0] >= PARALLEL_MIN_SPHERES and numba.get_num_threads() > 1
+
+    def _kernel_args(self) -> list:
+        # The arrays of run_steps in its order, and the largest radius; built once (a one-clump scene calls
+        # the kernel every few steps) and again only after the neighbour arrays grew.
+        if self._args is None:
+            a = self.a
+            self._args = [a[k] for k in _CLUMP] + [a[k] for k in _SPHERE] + [float(a["sr"].max())] + \
+                         [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _TABLE]
+        return self._args
 
     def _call(self, nsteps: int) -> int:
         s = self.settings
@@ -274,8 +284,7 @@ class Simulation:
         info = self._info
         info[0] = 0
         while True:
-            args = [a[k] for k in _CLUMP] + [a[k] for k in _SPHERE] + [float(a["sr"].max())] + \
-                   [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _TABLE]
+            args = self._kernel_args()
             kernel = run_steps if self.parallel else run_steps_serial
             kernel(nsteps - int(info[0]) if nsteps else 0, self.dt, g[0], g[1], g[2], self.skin, s.rolling_code,
                    s.clip_tension, s.epsd_damping, s.check_interval, s.max_speed, s.restitution_speed_exponent,
@@ -287,6 +296,7 @@ class Simulation:
                     self._alloc_pairs(a, int(need_p * 1.3) + 64, rolling_hist, a["ht"].shape[1], keep=True)
                 if need_w > a["wall_k"].shape[0]:
                     self._alloc_walls(a, int(need_w * 1.3) + 16, rolling_hist, a["wht"].shape[1], keep=True)
+                self._args = None
                 log.debug("grew neighbour capacity to %d pairs, %d wall contacts", a["pair_j"].shape[0],
                           a["wall_k"].shape[0])
                 continue

@@ -295,11 +295,8 @@ def place_touching(template: ClumpTemplate, quat: np.ndarray, contact_point: np.
 
 
 def sphere_world(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
-    """Current sphere centres (m, 3) m and radii (m,) m, computed from the clump poses."""
-    a = sim.a
-    R = quat_to_matrix_np(a["cquat"])
-    c = a["sclump"]
-    return a["cpos"][c] + np.einsum("mij,mj->mi", R[c], a["soffset"]), a["sr"]
+    """Current sphere centres (m, 3) m and radii (m,) m (the engine places the spheres after every drift)."""
+    return sim.sphere_positions(), sim.a["sr"]
 
 
 # -- time step ------------------------------------------------------------------------------

@@ -174,7 +174,7 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
         esph[i, 2] += er
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def wall_contact_geometry(w, x0, x1, x2, r, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot):
     """(hit, gap, n_world (3), feature) of sphere (x, r) and wall element w in its current pose."""
     b = wall_body[w]
@@ -191,7 +191,7 @@ def wall_contact_geometry(w, x0, x1, x2, r, wall_type, wall_body, wall_geom, bod
     return hit and gap < r, gap, n0, n1, n2, feat
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _mesh_duplicate(q, s, sx, sr, wall_start, wall_k, wall_type, wall_body, wall_geom, body_rot, body_pivot0,
                     body_pivot, gap, n0, n1, n2):
     # An edge or vertex contact of a triangle is dropped when the sphere has a face contact with the
@@ -217,7 +217,7 @@ def _mesh_duplicate(q, s, sx, sr, wall_start, wall_k, wall_type, wall_body, wall
     return False
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _no_history(h, q):
     # every column of a contact's history is zero (a contact that has not started)
     for k in range(h.shape[1]):

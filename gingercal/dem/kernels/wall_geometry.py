@@ -30,7 +30,7 @@ from gingercal.numba_config import NJIT
 PLANE, RECTANGLE, CYLINDER, TRIANGLE, SPHERE = 0, 1, 2, 3, 4
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _plane(g, x0, x1, x2, r, margin):
     d = (x0 - g[0]) * g[3] + (x1 - g[1]) * g[4] + (x2 - g[2]) * g[5]
     # one-sided: a sphere entirely behind the plane is not in contact
@@ -38,7 +38,7 @@ def _plane(g, x0, x1, x2, r, margin):
     return hit, d, g[3], g[4], g[5], 0
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _rectangle(g, x0, x1, x2, r, margin):
     dx0 = x0 - g[0]
     dx1 = x1 - g[1]
@@ -65,7 +65,7 @@ def _rectangle(g, x0, x1, x2, r, margin):
     return d < r + margin, d, v0 / d, v1 / d, v2 / d, feature
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _cylinder(g, x0, x1, x2, r, margin):
     dx0 = x0 - g[0]
     dx1 = x1 - g[1]
@@ -98,7 +98,7 @@ def _cylinder(g, x0, x1, x2, r, margin):
     return d < r + margin, d, v0 / d, v1 / d, v2 / d, 1
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _triangle(g, x0, x1, x2, r, margin):
     # Closest point on a triangle: Ericson, Real-Time Collision Detection (2005), section 5.1.5.
     ax, ay, az = g[0], g[1], g[2]
@@ -151,7 +151,7 @@ def _triangle(g, x0, x1, x2, r, margin):
     return d < r + margin, d, v0 / d, v1 / d, v2 / d, feature
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def _sphere(g, x0, x1, x2, r, margin):
     v0 = x0 - g[0]
     v1 = x1 - g[1]
@@ -164,7 +164,7 @@ def _sphere(g, x0, x1, x2, r, margin):
     return gap < r + margin, gap, v0 / d, v1 / d, v2 / d, 0
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def closest(kind, g, x0, x1, x2, r, margin):
     """Dispatch on the element type; see the module docstring for the returned tuple."""
     if kind == PLANE:
