@@ -6,7 +6,7 @@ diagnosis runs blind with the baseline model. All cases share one run cache: the
 candidate simulations are the same for every twin of the template (only the bench data differ), so they run
 once. Prints one row per case: the largest standardised baseline gap (gap / SE of the measured mean), the
 verdict, where the withheld effect ranked, its strength estimate and 95 % CI, and the held-out gap reduction
-(simulated at the fitted point).
+(simulated at the fitted point; also of its systematic part, beyond the noise: docs/diagnose.md).
 
     .venv/bin/python benchmarks/diagnose_twins.py --out results/twins [--cases speed_restitution,none:0,...]
         [--levels 4] [--verify 3] [--repeats 8] [--workers 2]
@@ -68,6 +68,7 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
            "verdict": doc["verdict"]["kind"], "p_gap": doc["gap_test"]["p"], "p_lrt": doc["gap_test"]["p_lrt"],
            "p_fit": doc["gap_test"]["p_fit"], "lrt_best": doc["gap_test"]["best"], "top": ranks[0] if ranks else None, "rank": None,
            "estimate": None, "ci95": None, "inside": None, "reduction_pred": None, "reduction_sim": None, "reduction_over_refit": None,
+           "reduction_systematic": None,
            "p_best": None, "twin_s": t1 - t0, "diagnose_s": t2 - t1,
            "simulations": doc["cost"]["simulations_run"], "reused": doc["cost"]["simulations_reused"]}
     if name in ranks:
@@ -79,6 +80,7 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
         if v is not None:
             row["reduction_sim"] = v["holdout_gap_reduction"]
         row["reduction_over_refit"] = r.get("holdout_gap_reduction_over_refit")
+        row["reduction_systematic"] = r.get("holdout_gap_reduction_systematic")
     return row
 
 
@@ -119,7 +121,7 @@ def main() -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
     cols = ["case", "strength", "max_z_measured", "p_gap", "verdict", "top", "rank", "estimate", "ci95", "inside",
-            "reduction_pred", "reduction_sim", "reduction_over_refit", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
+            "reduction_pred", "reduction_sim", "reduction_systematic", "reduction_over_refit", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
     print()
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))

@@ -240,6 +240,19 @@ def test_gap_test_is_a_nested_likelihood_ratio_on_the_means():
     assert g0.p_fit > 0.7 and g0.p > 0.5, g0.to_json()
 
 
+def test_systematic_reduction_takes_the_noise_out_of_both_gaps():
+    from gingercal.diagnose.run import _reduction
+
+    hold = np.array([True, True, True, True, False])
+    before = np.array([8.0, 1.0, -1.0, 1.0, 50.0])  # Σz² = 67 over the held-out 4, of which 4 is noise
+    after = np.array([1.0, -1.0, 1.0, 1.0, 0.0])    # only noise left
+    assert _reduction(after, before, hold) == pytest.approx(1 - (4 / 67) ** 0.5)  # the plain ratio: 76 %
+    assert _reduction(after, before, hold, systematic=True) == pytest.approx(1.0)
+    half = np.array([32.5 ** 0.5, 1.0, 1.0, 1.0, 0.0])  # excess 63 -> 31.5: the systematic RMS shrinks by 1 - 1/√2
+    assert _reduction(half, before, hold, systematic=True) == pytest.approx(1 - 0.5 ** 0.5)
+    assert np.isnan(_reduction(after, np.array([1.0, 1.0, 0.5, 1.0, 9.0]), hold, systematic=True))  # within noise
+
+
 @pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")
 def test_null_twin_reports_no_significant_gap(tmp_path, shared):

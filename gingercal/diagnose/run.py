@@ -436,6 +436,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         red_r = _reduction(f.z, base_fit.z, hold_m)
         red_r_sim = (_simulated_reduction(verified[e], verified.get("baseline_refit"), hold_m) if e in verified
                      else math.nan)
+        red_s = (_simulated_reduction(verified[e], {"z_after": z_cal}, hold_m, True) if e in verified
+                 else _reduction(f.z, z_cal, hold_m, True))
         eff = LIBRARY[e]
         ranking.append({
             "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
@@ -447,6 +449,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "delta_chi2_means": gt.delta[e], "p_lrt": min(1.0, len(gt.delta) * A.chi2_p(gt.delta[e], 1)),
             "holdout_gap_reduction": red_sim if math.isfinite(red_sim) else red,
             "holdout_gap_reduction_predicted": red, "holdout_gap_reduction_simulated": red_sim,
+            "holdout_gap_reduction_systematic": red_s,
             "holdout_gap_reduction_over_refit": red_r_sim if math.isfinite(red_r_sim) else red_r,
             "refined_by_simulation": e in lead, **effect_info[e]})
     verdict = _verdict(significant, gt, ranking, options.alpha, bool(hold_m.any()))
@@ -472,6 +475,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "ranking": ranking,
         "verification": {e: {"point": v["point"], "surrogate_error_max_abs_z": float(np.nanmax(np.abs(v["surrogate_z"]))),
                              "holdout_gap_reduction": _simulated_reduction(v, {"z_after": z_cal}, hold_m),
+                             "holdout_gap_reduction_systematic": _simulated_reduction(v, {"z_after": z_cal}, hold_m,
+                                                                                      True),
                              "holdout_gap_reduction_over_refit": _simulated_reduction(v, verified.get("baseline_refit"),
                                                                                       hold_m),
                              "after": _after_rows(defs, y, v)} for e, v in verified.items()},
@@ -545,12 +550,22 @@ def _verdict(significant: bool, gt: A.GapTest, ranking: list, alpha: float, has_
                     f"{_pct(best['holdout_gap_reduction'])}."}
 
 
-def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray) -> float:
-    """1 - RMS of the standardised gaps ``z`` over ``mask`` relative to those of ``z_base``."""
+def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, systematic: bool = False) -> float:
+    """1 - RMS of the standardised gaps ``z`` over ``mask`` relative to those of ``z_base``.
+
+    ``systematic``: of their parts beyond noise.  Without a model-form gap a standardised gap has
+    E z² = 1, so Σ z² - n estimates the squared systematic gap of n statistics; the reduction is
+    1 - sqrt(max(Σ z² - n, 0) / (Σ z_base² - n)), NaN when the "before" is itself within noise.  The
+    plain ratio cannot pass 1 - sqrt(n / Σ z_base²) even for a perfect model (4 held-out means
+    4.5 SE off: 70 %).
+    """
     if not mask.any():
         return math.nan
     a = float(np.nansum(z[mask] ** 2))
     b = float(np.nansum(z_base[mask] ** 2))
+    if systematic:
+        n = float(np.sum(np.isfinite(z_base[mask])))
+        return 1.0 - math.sqrt(max(a - n, 0.0) / (b - n)) if b > n else math.nan
     return 1.0 - math.sqrt(a / b) if b > 0 else math.nan
 
 
@@ -558,13 +573,9 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f} %" if math.isfinite(x) else "n/a (no held-out observation)"
 
 
-def _simulated_reduction(v: dict, base: dict | None, hold: np.ndarray) -> float:
-    """1 - RMS of the held-out standardised gaps simulated at the candidate's fit over that of the re-fitted baseline."""
-    if base is None or not hold.any():
-        return math.nan
-    a = np.nansum(v["z_after"][hold] ** 2)
-    b = np.nansum(base["z_after"][hold] ** 2)
-    return float(1.0 - math.sqrt(a / b)) if b > 0 else math.nan
+def _simulated_reduction(v: dict, base: dict | None, hold: np.ndarray, systematic: bool = False) -> float:
+    """:func:`_reduction` of the held-out standardised gaps simulated at the candidate's fit against ``base``'s."""
+    return math.nan if base is None else _reduction(v["z_after"], base["z_after"], hold, systematic)
 
 
 def _after_rows(defs, y, v) -> list[dict]:
