@@ -47,6 +47,23 @@ def rotate_into_plane(x0, x1, x2, nx, ny, nz):
     return x0, x1, x2
 
 
+@njit(**NJIT, inline="always")
+def with_cohesion(kc, Rs, delta, nx, ny, nz, fx, fy, fz):
+    """The force (fx, fy, fz) on body i plus the linear cohesion k_c π R* δ toward j, when k_c > 0 (Pa)."""
+    if kc > 0.0:
+        fc = kc * math.pi * Rs * delta
+        fx += fc * nx
+        fy += fc * ny
+        fz += fc * nz
+    return fx, fy, fz
+
+
+@njit(**NJIT, inline="always")
+def lever_torque(a, nx, ny, nz, fx, fy, fz):
+    """Torque (a n) × F of the force F at a point a along the unit normal n from a sphere's centre."""
+    return a * (ny * fz - nz * fy), a * (nz * fx - nx * fz), a * (nx * fy - ny * fx)
+
+
 @njit(**NJIT)
 def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip, dt, x0, x1, x2):
     """Contact force on body i of a contact with overlap ``delta``.
@@ -192,13 +209,9 @@ def hertz_mindlin_ext(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, c
                                     two_bodies)
     fx, fy, fz, fne, e_damp, e_fric, x0, x1, x2 = hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta,
                                                                 mu, clip, dt, x0, x1, x2)
-    if kc > 0.0:
-        # linear cohesion: attraction k_c A, A = π R* δ, toward body j; conservative (its energy is a
-        # function of δ, −k_c π R* δ²/2, counted by the energy kernel)
-        fc = kc * math.pi * Rs * delta
-        fx += fc * nx
-        fy += fc * ny
-        fz += fc * nz
+    # linear cohesion: attraction k_c A, A = π R* δ, toward body j; conservative (its energy is a
+    # function of δ, −k_c π R* δ²/2, counted by the energy kernel)
+    fx, fy, fz = with_cohesion(kc, Rs, delta, nx, ny, nz, fx, fy, fz)
     return fx, fy, fz, fne, e_damp, e_fric, x0, x1, x2
 
 

@@ -20,10 +20,12 @@ from gingercal.dem.kernels.contact_law import (
     anisotropy_factor,
     effective_beta,
     hertz_mindlin,
+    lever_torque,
     rolling_torque,
+    with_cohesion,
 )
 from gingercal.dem.kernels.rotation import quat_rotate_inv
-from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest
+from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_reference
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
@@ -114,13 +116,8 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
             fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
                 delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], b, mu, clip, dt,
                 ht[p, 0], ht[p, 1], ht[p, 2])
-            kc = cohesion[mi, mj]
-            if kc > 0.0:
-                # linear cohesion k_c π R* δ, toward j (docs/contact-law.md); its energy: kernels/energy.py
-                fc = kc * math.pi * Rs * delta
-                fx += fc * nx
-                fy += fc * ny
-                fz += fc * nz
+            # linear cohesion toward j (docs/contact-law.md); its energy: kernels/energy.py
+            fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
             ht[p, 0] = h0
             ht[p, 1] = h1
             ht[p, 2] = h2
@@ -154,15 +151,17 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
             f1 += fy
             f2 += fz
             # torque on i about x_i: (ai n) × F;  on j about x_j: (-aj n) × (-F) = aj n × F
-            t0 += ai * (ny * fz - nz * fy) + ri0
-            t1 += ai * (nz * fx - nx * fz) + ri1
-            t2 += ai * (nx * fy - ny * fx) + ri2
+            u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
+            t0 += u0 + ri0
+            t1 += u1 + ri1
+            t2 += u2 + ri2
             pair_f[p, 0] = fx
             pair_f[p, 1] = fy
             pair_f[p, 2] = fz
-            pair_tj[p, 0] = aj * (ny * fz - nz * fy) + rj0
-            pair_tj[p, 1] = aj * (nz * fx - nx * fz) + rj1
-            pair_tj[p, 2] = aj * (nx * fy - ny * fx) + rj2
+            u0, u1, u2 = lever_torque(aj, nx, ny, nz, fx, fy, fz)
+            pair_tj[p, 0] = u0 + rj0
+            pair_tj[p, 1] = u1 + rj1
+            pair_tj[p, 2] = u2 + rj2
         sf[i, 0] = f0
         sf[i, 1] = f1
         sf[i, 2] = f2
@@ -178,12 +177,7 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
 def wall_contact_geometry(w, x0, x1, x2, r, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot):
     """(hit, gap, n_world (3), feature) of sphere (x, r) and wall element w in its current pose."""
     b = wall_body[w]
-    d0 = x0 - body_pivot[b, 0]
-    d1 = x1 - body_pivot[b, 1]
-    d2 = x2 - body_pivot[b, 2]
-    y0 = body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2 + body_pivot0[b, 0]
-    y1 = body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2 + body_pivot0[b, 1]
-    y2 = body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2 + body_pivot0[b, 2]
+    y0, y1, y2 = to_reference(b, x0, x1, x2, body_rot, body_pivot0, body_pivot)
     hit, gap, m0, m1, m2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r, 0.0)
     n0 = body_rot[b, 0, 0] * m0 + body_rot[b, 0, 1] * m1 + body_rot[b, 0, 2] * m2
     n1 = body_rot[b, 1, 0] * m0 + body_rot[b, 1, 1] * m1 + body_rot[b, 1, 2] * m2
@@ -359,12 +353,7 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, ciner
                 fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
                     delta, nx, ny, nz, v0, v1, v2, Rs, cmass[c], Es, G_star[mi, mj], bw, mu, clip, dt,
                     wht[q, 0], wht[q, 1], wht[q, 2])
-                kc = cohesion[mi, mj]
-                if kc > 0.0:
-                    fc = kc * math.pi * Rs * delta
-                    fx += fc * nx
-                    fy += fc * ny
-                    fz += fc * nz
+                fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
                 wht[q, 0] = h0
                 wht[q, 1] = h1
                 wht[q, 2] = h2
@@ -392,9 +381,10 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, ciner
                 f0 += fx
                 f1 += fy
                 f2 += fz
-                t0 += ai * (ny * fz - nz * fy) + ri0
-                t1 += ai * (nz * fx - nx * fz) + ri1
-                t2 += ai * (nx * fy - ny * fx) + ri2
+                u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
+                t0 += u0 + ri0
+                t1 += u1 + ri1
+                t2 += u2 + ri2
             sf[s, 0] = f0
             sf[s, 1] = f1
             sf[s, 2] = f2

@@ -14,7 +14,7 @@ import math
 
 from numba import njit, prange
 
-from gingercal.dem.kernels.wall_geometry import closest
+from gingercal.dem.kernels.wall_geometry import closest, to_reference
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
@@ -347,14 +347,7 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
     k = 0
     for e in range(nwp):
         w = wplain[e]
-        b = wall_body[w]
-        d0 = x[s, 0] - body_pivot[b, 0]
-        d1 = x[s, 1] - body_pivot[b, 1]
-        d2 = x[s, 2] - body_pivot[b, 2]
-        # x_ref = R^T (x - pivot) + pivot0
-        y0 = body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2 + body_pivot0[b, 0]
-        y1 = body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2 + body_pivot0[b, 1]
-        y2 = body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2 + body_pivot0[b, 2]
+        y0, y1, y2 = to_reference(wall_body[w], x[s, 0], x[s, 1], x[s, 2], body_rot, body_pivot0, body_pivot)
         hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
         if hit:
             if base + k < lim:
@@ -378,16 +371,8 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
                         if wcell_xyz[e, 0] != a0 or wcell_xyz[e, 1] != a1 or wcell_xyz[e, 2] != a2:
                             continue
                         w = wsph[e]
-                        b = wall_body[w]
-                        d0 = x[s, 0] - body_pivot[b, 0]
-                        d1 = x[s, 1] - body_pivot[b, 1]
-                        d2 = x[s, 2] - body_pivot[b, 2]
-                        y0 = (body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2
-                              + body_pivot0[b, 0])
-                        y1 = (body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2
-                              + body_pivot0[b, 1])
-                        y2 = (body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2
-                              + body_pivot0[b, 2])
+                        y0, y1, y2 = to_reference(wall_body[w], x[s, 0], x[s, 1], x[s, 2], body_rot, body_pivot0,
+                                                  body_pivot)
                         hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
                         if hit:
                             if base + k < lim:

@@ -176,3 +176,15 @@ def closest(kind, g, x0, x1, x2, r, margin):
     if kind == SPHERE:
         return _sphere(g, x0, x1, x2, r, margin)
     return _triangle(g, x0, x1, x2, r, margin)
+
+
+@njit(**NJIT, inline="always")
+def to_reference(b, x0, x1, x2, body_rot, body_pivot0, body_pivot):
+    """A world point in wall body b's reference frame, where its elements' geometry is given:
+    R_bᵀ (x − pivot_b) + pivot0_b."""
+    d0 = x0 - body_pivot[b, 0]
+    d1 = x1 - body_pivot[b, 1]
+    d2 = x2 - body_pivot[b, 2]
+    return (body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2 + body_pivot0[b, 0],
+            body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2 + body_pivot0[b, 1],
+            body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2 + body_pivot0[b, 2])
