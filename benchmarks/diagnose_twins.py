@@ -62,7 +62,7 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
     d = diagnose(tw["study"], folder / "diagnosis", opts, cache=cache, workers=workers)
     t2 = time.perf_counter()
     doc = d.doc
-    zmax = max(abs(r["z_measured"]) for r in doc["gap_budget"] if r["kind"] == "mean")
+    zmax = max(abs(r["z_measured"]) for r in doc["gap_budget"] if r["kind"] != "sd")
     ranks = [r["effect"] for r in doc["ranking"]]
     row = {"case": case, "effect": name, "strength": strength, "max_z_measured": zmax,
            "verdict": doc["verdict"]["kind"], "p_gap": doc["gap_test"]["p"], "p_lrt": doc["gap_test"]["p_lrt"],

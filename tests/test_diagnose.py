@@ -82,8 +82,11 @@ def test_study_file_errors_name_the_key(tmp_path, cli):
         "observable": text.replace('observable = "rebound_height_com"', 'observable = "bounce"', 1),
         "file": text.replace('clump = "s.clump.json"', 'clump = "missing.clump.json"'),
         "data": text.replace("data = { mean = 0.05, sd = 0.002, n = 30 }", "data = { mean = 0.05 }", 1),
+        "statistic": text.replace("spread = false", 'spread = false\nstatistic = "mode"', 1),
+        "median": text.replace("spread = false", 'spread = false\nstatistic = "median"', 1),
     }
-    expect = {"typo": "repeatz", "role": "'test'", "observable": "bounce", "file": "does not exist", "data": "values"}
+    expect = {"typo": "repeatz", "role": "'test'", "observable": "bounce", "file": "does not exist", "data": "values",
+              "statistic": "'mode', expected mean or median", "median": "needs the repeats"}
     for k, t in cases.items():
         p = tmp_path / f"{k}.toml"
         p.write_text(t)
@@ -98,6 +101,28 @@ def test_study_reads_a_bench_csv_with_units(tmp_path, cli, samples):
     assert o["restitution"].measured.mean == pytest.approx(0.0386, abs=1e-6)  # mm -> m
     assert o["restitution"].measured.noise_sd == pytest.approx(0.001)
     assert o["sliding"].measured.mean == pytest.approx(25.75, abs=1e-9)
+
+
+def test_median_statistic_reads_writes_and_has_a_bootstrap_error(tmp_path, cli):
+    text = drop_template(tmp_path, cli) and (tmp_path / "t.toml").read_text()
+    vals = ", ".join(str(0.001 * k) for k in range(1, 31))
+    p = tmp_path / "m.toml"
+    p.write_text(text.replace("spread = false", 'spread = false\nstatistic = "median"', 1)
+                 .replace("data = { mean = 0.05, sd = 0.002, n = 30 }", f"data = {{ values = [{vals}] }}", 1))
+    s = read_study(p)
+    assert [o.statistic for o in s.observations] == ["median", "mean", "mean"]
+    assert read_study(write_study(tmp_path / "again.toml", s)).observations[0].statistic == "median"
+    from gingercal.diagnose.run import _stat_defs
+
+    assert [d.label for d in _stat_defs(s)] == ["drop_150 (median)", "drop_500", "drop_30"]
+    assert all(d.location for d in _stat_defs(s))
+    # a heavy-tailed sample: the median follows the typical repeat, its bootstrap SE is that of a median
+    se = [A.repeat_stats(np.random.default_rng(k).normal(0.0, 1.0, 400), np.random.default_rng(100 + k))["se_median"]
+          for k in range(20)]
+    assert np.mean(se) == pytest.approx(1.2533 / 20, rel=0.08)  # asymptotic sqrt(pi/2) sigma / sqrt(n)
+    y = np.concatenate([np.full(11, 1e-3), [0.1]])
+    st = A.repeat_stats(y, np.random.default_rng(5))
+    assert st["median"] == pytest.approx(1e-3) and st["mean"] > 8e-3
 
 
 def test_refit_prior_is_the_calibration_ci(tmp_path, cli):

@@ -27,7 +27,7 @@ DCHI2_95 = stats.chi2.ppf(0.95, 1)
 
 @dataclass(frozen=True)
 class StatDef:
-    """Statistic ``kind`` ('mean' or 'sd') of observation ``obs``."""
+    """Statistic ``kind`` ('mean', 'median' or 'sd') of observation ``obs``."""
 
     obs: str
     kind: str
@@ -35,24 +35,32 @@ class StatDef:
     unit: str
 
     @property
+    def location(self) -> bool:
+        """The observation's location statistic (mean or median), which the gap test decides on."""
+        return self.kind != "sd"
+
+    @property
     def label(self) -> str:
-        return self.obs if self.kind == "mean" else f"{self.obs} (SD)"
+        return self.obs if self.kind == "mean" else f"{self.obs} ({'SD' if self.kind == 'sd' else self.kind})"
 
 
 def repeat_stats(values: np.ndarray, rng: np.random.Generator, b: int = STAT_BOOTSTRAP) -> dict[str, float]:
-    """Mean, SD and their standard errors (SD/√n; bootstrap for the SD) of the finite ``values``."""
+    """Mean, median, SD and their standard errors (SD/√n; bootstrap for the median and the SD) of the finite ``values``."""
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     n = v.size
     if n == 0:
-        return {"n": 0, "mean": math.nan, "se_mean": math.nan, "sd": math.nan, "se_sd": math.nan}
+        return {"n": 0, "mean": math.nan, "se_mean": math.nan, "median": math.nan, "se_median": math.nan,
+                "sd": math.nan, "se_sd": math.nan}
     if n == 1:
-        return {"n": 1, "mean": float(v[0]), "se_mean": math.nan, "sd": math.nan, "se_sd": math.nan}
+        return {"n": 1, "mean": float(v[0]), "se_mean": math.nan, "median": float(v[0]), "se_median": math.nan,
+                "sd": math.nan, "se_sd": math.nan}
     idx = rng.integers(0, n, size=(b, n))
     bs = v[idx]
     # the SE of the mean is the normal-theory SD / sqrt(n): the bootstrap's is low by sqrt((n - 1) / n) and, from a
     # handful of repeats, noisier; the SD's SE has no such simple form and stays the bootstrap's
     return {"n": int(n), "mean": float(v.mean()), "se_mean": float(v.std(ddof=1) / math.sqrt(n)),
+            "median": float(np.median(v)), "se_median": float(np.median(bs, axis=1).std(ddof=1)),
             "sd": float(v.std(ddof=1)), "se_sd": float(bs.std(axis=1, ddof=1).std(ddof=1))}
 
 

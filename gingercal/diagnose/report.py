@@ -141,7 +141,7 @@ def markdown(diag, study) -> str:
     b = doc["baseline"]
     g = doc["gap_test"]
     pr = "; ".join(f"{n} SD {_f(x['sd'], 3)} ({x['source']})" for n, x in doc["prior"].items())
-    L += ["", "**The gap test** (on the {n} observed means; the SD statistics localise, they do not decide), after "
+    L += ["", "**The gap test** (on the {n} observed means, medians where the study says so; the SD statistics localise, they do not decide), after "
               "re-fitting {refit} under their calibration prior ({pr}): the likelihood ratio of the best candidate, "
               "{best}: Δχ² = {d} against χ²₁, Bonferroni over {m} candidates, p = {plrt}; the re-fitted baseline's "
               "χ² = {c} on {n} degrees of freedom, p = {pfit}. The gap's p = 2 · min of the two = {p}."

@@ -194,7 +194,7 @@ def _stat_defs(study: Study) -> list[A.StatDef]:
     defs = []
     for o in study.observations:
         unit = get_scene(o.scene)[0].OBSERVABLES[o.observable][0]
-        defs.append(A.StatDef(o.name, "mean", o.role, unit))
+        defs.append(A.StatDef(o.name, o.statistic, o.role, unit))
         if o.compares_spread:
             defs.append(A.StatDef(o.name, "sd", o.role, unit))
     return defs
@@ -415,7 +415,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
     n_cal = int(cal.sum())
     p_eff = min(len(names), n_cal)
     dof = S - p_eff
-    means = np.array([d.kind == "mean" for d in defs])
+    means = np.array([d.location for d in defs])
     offs = {e: (None if LIBRARY[e].off is None else float(LIBRARY[e].to_fit(LIBRARY[e].off))) for e in raw_surfaces}
     gt = A.gap_test(y, sig, means, lin, raw_surfaces, offs)
     p_gap = gt.p
@@ -492,7 +492,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "library": [LIBRARY[e].describe() for e in options.effects],
     }
     far = [f"{r['statistic']} ({r['gap_pct']:+.0f} %)" for r in budget_rows
-           if r["kind"] == "mean" and math.isfinite(r["gap_pct"]) and abs(r["gap_pct"]) > 30]
+           if r["kind"] != "sd" and math.isfinite(r["gap_pct"]) and abs(r["gap_pct"]) > 30]
     if far:
         doc["can_conclude"].append(
             f"The calibrated model misses {', '.join(far)}: a calibration problem before it is a model-form one "
@@ -608,7 +608,7 @@ def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured
                "after_refit_z": float(-base_fit.z[k])}
         if "baseline_refit" in verified:
             row["noise"]["surrogate_error_z"] = float(verified["baseline_refit"]["surrogate_z"][k])
-        if d.kind == "mean" and o.measured.values is not None:
+        if d.location and o.measured.values is not None:
             row["distribution"] = A.localise(o.measured.values, res[("baseline", o.name)], rng)
         rows.append(row)
     return rows

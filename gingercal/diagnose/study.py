@@ -33,7 +33,8 @@ UNIT_SUFFIXES = {"_mm": 1.0e-3, "_m": 1.0, "_deg": 1.0, "_s": 1.0}
 _TOP = {"format", "format_version", "title", "materials", "clump", "population", "mesh", "mesh_units", "wall",
         "engine", "simulation", "observation"}
 _SIM = {"repeats", "seed", "refit", "refit_prior", "refit_ci95", "reference_speed"}
-_OBS = {"name", "scene", "observable", "role", "spread", "options", "data", "note"}
+_OBS = {"name", "scene", "observable", "role", "spread", "statistic", "options", "data", "note"}
+STATISTICS = ("mean", "median")
 _DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd"}
 
 
@@ -87,6 +88,11 @@ class Observation:
     measured : Measured
     spread : bool
         Also compare the spread (SD over the repeats), not only the mean.
+    statistic : {"mean", "median"}
+        The location statistic compared (and re-fitted, and tested for a gap).  The median, for a
+        quantity whose repeats are mostly small with a few large ones (a roll where most pieces stop
+        and one in ten rolls away), follows the typical repeat instead of the rare one; it needs the
+        repeats, not a published summary.
     """
 
     name: str
@@ -97,6 +103,7 @@ class Observation:
     measured: Measured
     spread: bool = True
     note: str = ""
+    statistic: str = "mean"
 
     @property
     def compares_spread(self) -> bool:
@@ -185,6 +192,8 @@ class Study:
         for o in self.observations:
             d: dict[str, Any] = {"name": o.name, "scene": o.scene, "observable": o.observable, "role": o.role,
                                  "spread": o.spread}
+            if o.statistic != "mean":
+                d["statistic"] = o.statistic
             if o.note:
                 d["note"] = o.note
             if o.options:
@@ -393,9 +402,15 @@ def read_study(path: str | os.PathLike) -> Study:
         spread = o.get("spread", True)
         if not isinstance(spread, bool):
             raise _fail(path, f"{where}.spread must be true or false")
-        obs.append(Observation(name, scene, observable, role, dict(options), _measured(path, f"{where}.data",
-                                                                                         o.get("data")),
-                               spread, str(o.get("note", ""))))
+        statistic = o.get("statistic", "mean")
+        if statistic not in STATISTICS:
+            raise _fail(path, f"{where}.statistic is {statistic!r}, expected mean or median")
+        measured = _measured(path, f"{where}.data", o.get("data"))
+        if statistic == "median" and measured.values is None:
+            raise _fail(path, f"{where}: statistic = \"median\" needs the repeats (data.values or data.csv), not a "
+                              "published mean and SD")
+        obs.append(Observation(name, scene, observable, role, dict(options), measured, spread, str(o.get("note", "")),
+                               statistic))
     return Study(path, str(doc.get("title", path.stem)), materials, clump, population, mesh, mesh_units, wall,
                  tuple(obs), int(repeats), int(seed), tuple(refit), prior, refit_ci95=refit_ci95, reference_speed=vref,
                  engine=dict(engine))
