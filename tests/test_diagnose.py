@@ -276,6 +276,14 @@ def test_systematic_reduction_takes_the_noise_out_of_both_gaps():
     half = np.array([32.5 ** 0.5, 1.0, 1.0, 1.0, 0.0])  # excess 63 -> 31.5: the systematic RMS shrinks by 1 - 1/√2
     assert _reduction(half, before, hold, systematic=True) == pytest.approx(1 - 0.5 ** 0.5)
     assert np.isnan(_reduction(after, np.array([1.0, 1.0, 0.5, 1.0, 9.0]), hold, systematic=True))  # within noise
+    from scipy import stats
+
+    from gingercal.diagnose.run import _systematic_lower
+
+    lo = _systematic_lower(after, before, hold)  # 4 of noise left could still hide an excess lam: cdf(4; 4, lam) = 5 %
+    lam = 63 * (1 - lo) ** 2
+    assert 0 < lo < 1 and stats.ncx2.cdf(4.0, 4, lam) == pytest.approx(0.05, abs=1e-6)
+    assert _systematic_lower(before, before, hold) < 0  # nothing explained: the bound is below zero
 
 
 @pytest.mark.slow

@@ -154,7 +154,7 @@ def markdown(diag, study) -> str:
           "parameter; 90 % parametric-bootstrap interval).", "",
           "Δχ² = the candidate's likelihood ratio on the means (gap test); fit p = its goodness of fit on the means; "
           "held-out gap reduction over the held-out means, simulated at the fitted point where verified; "
-          "systematic = of the part of the gap beyond the noise (Σz² − n).", "",
+          "systematic = of the part of the gap beyond the noise (Σz² − n), with its one-sided 95 % lower bound.", "",
           "| rank | effect | parameter | estimate (95 % CI) | score (90 % CI) | P(best) | Δχ² | fit p | held-out gap reduction "
           "| systematic |",
           "|---|---|---|---|---|---|---|---|---|---|"]
@@ -163,7 +163,8 @@ def markdown(diag, study) -> str:
                  f"{_f(r['ci95'][1])}){' at bound' if r['ci_at_bound'] else ''} | {_f(r['score'], 3)} "
                  f"({_f(r['score_ci90'][0], 3)}, {_f(r['score_ci90'][1], 3)}) | {_f(r['p_best'], 2)} | "
                  f"{_f(r['delta_chi2_means'], 3)} | {_f(r['p_fit'], 2)} | {_f(100 * r['holdout_gap_reduction'], 3)} % | "
-                 f"{_f(100 * r.get('holdout_gap_reduction_systematic', math.nan), 3)} % |")
+                 f"{_f(100 * r.get('holdout_gap_reduction_systematic', math.nan), 3)} % "
+                 f"(≥ {_f(100 * r.get('holdout_gap_reduction_systematic_lower95', math.nan), 3)} %) |")
     if doc["unavailable_effects"]:
         L += [""] + [f"- not examined: {e}: {why}" for e, why in doc["unavailable_effects"].items()]
     if doc["plan"]["dropped"]:

@@ -436,8 +436,9 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         red_r = _reduction(f.z, base_fit.z, hold_m)
         red_r_sim = (_simulated_reduction(verified[e], verified.get("baseline_refit"), hold_m) if e in verified
                      else math.nan)
-        red_s = (_simulated_reduction(verified[e], {"z_after": z_cal}, hold_m, True) if e in verified
-                 else _reduction(f.z, z_cal, hold_m, True))
+        z_e = verified[e]["z_after"] if e in verified else f.z
+        red_s = _reduction(z_e, z_cal, hold_m, True)
+        red_s_lo = _systematic_lower(z_e, z_cal, hold_m)
         eff = LIBRARY[e]
         ranking.append({
             "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
@@ -449,7 +450,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "delta_chi2_means": gt.delta[e], "p_lrt": min(1.0, len(gt.delta) * A.chi2_p(gt.delta[e], 1)),
             "holdout_gap_reduction": red_sim if math.isfinite(red_sim) else red,
             "holdout_gap_reduction_predicted": red, "holdout_gap_reduction_simulated": red_sim,
-            "holdout_gap_reduction_systematic": red_s,
+            "holdout_gap_reduction_systematic": red_s, "holdout_gap_reduction_systematic_lower95": red_s_lo,
             "holdout_gap_reduction_over_refit": red_r_sim if math.isfinite(red_r_sim) else red_r,
             "refined_by_simulation": e in lead, **effect_info[e]})
     verdict = _verdict(significant, gt, ranking, options.alpha, bool(hold_m.any()))
@@ -475,8 +476,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "ranking": ranking,
         "verification": {e: {"point": v["point"], "surrogate_error_max_abs_z": float(np.nanmax(np.abs(v["surrogate_z"]))),
                              "holdout_gap_reduction": _simulated_reduction(v, {"z_after": z_cal}, hold_m),
-                             "holdout_gap_reduction_systematic": _simulated_reduction(v, {"z_after": z_cal}, hold_m,
-                                                                                      True),
+                             "holdout_gap_reduction_systematic": _reduction(v["z_after"], z_cal, hold_m, True),
+                             "holdout_gap_reduction_systematic_lower95": _systematic_lower(v["z_after"], z_cal, hold_m),
                              "holdout_gap_reduction_over_refit": _simulated_reduction(v, verified.get("baseline_refit"),
                                                                                       hold_m),
                              "after": _after_rows(defs, y, v)} for e, v in verified.items()},
@@ -567,6 +568,26 @@ def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, systematic: 
         n = float(np.sum(np.isfinite(z_base[mask])))
         return 1.0 - math.sqrt(max(a - n, 0.0) / (b - n)) if b > n else math.nan
     return 1.0 - math.sqrt(a / b) if b > 0 else math.nan
+
+
+def _systematic_lower(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, q: float = 0.95) -> float:
+    """One-sided ``q`` lower bound of the systematic reduction: the "after" excess at its upper bound λ, where
+    P(noncentral χ²_n(λ) ≤ Σ z²) = 1 - q; the "before" excess Σ z_base² - n as estimated (it is the large one)."""
+    from scipy import optimize, stats
+
+    if not mask.any():
+        return math.nan
+    a = float(np.nansum(z[mask] ** 2))
+    b = float(np.nansum(z_base[mask] ** 2))
+    n = float(np.sum(np.isfinite(z_base[mask])))
+    if not b > n or n == 0:
+        return math.nan
+    if stats.chi2.cdf(a, n) <= 1.0 - q:
+        lam = 0.0
+    else:
+        hi = max(4.0 * a, 10.0)
+        lam = optimize.brentq(lambda x: stats.ncx2.cdf(a, n, x) - (1.0 - q), 1e-9, hi)
+    return 1.0 - math.sqrt(lam / (b - n))
 
 
 def _pct(x: float) -> str:
