@@ -242,7 +242,7 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in [
            "the constant-e model gives the same e from every height; drops from several heights tell.",
            _speed_restitution),
     Effect("rolling_model", "Rolling resistance: spring-dashpot instead of constant torque", "epsd_damping",
-           "fraction of critical", 0.05, 1.0, None, "linear", False,
+           "fraction of critical", 0.05, 1.0, None, "log", False,
            "The constant-torque model resists rolling at any speed and makes rest piles jitter; the elastic-plastic "
            "spring-dashpot (Ai et al. 2011) lets a piece rock back and damps it, changing roll distances and piles.",
            _rolling_model),
