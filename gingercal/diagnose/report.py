@@ -17,6 +17,11 @@ def _f(x: Any, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
+def _pc(x: Any) -> str:
+    # a fraction as a percentage, "n/a" when not defined
+    return "n/a" if x is None or not math.isfinite(x) else f"{_f(100 * x, 3)} %"
+
+
 def gap_chart(diag, path: Path) -> Path:
     """Standardised gap per statistic for the baseline and the leading candidates; the ranking with 90 % intervals."""
     import io
@@ -162,9 +167,9 @@ def markdown(diag, study) -> str:
         L.append(f"| {k} | {r['effect']} | {r['parameter']} | {_f(r['estimate'])} ({_f(r['ci95'][0])}, "
                  f"{_f(r['ci95'][1])}){' at bound' if r['ci_at_bound'] else ''} | {_f(r['score'], 3)} "
                  f"({_f(r['score_ci90'][0], 3)}, {_f(r['score_ci90'][1], 3)}) | {_f(r['p_best'], 2)} | "
-                 f"{_f(r['delta_chi2_means'], 3)} | {_f(r['p_fit'], 2)} | {_f(100 * r['holdout_gap_reduction'], 3)} % | "
-                 f"{_f(100 * r.get('holdout_gap_reduction_systematic', math.nan), 3)} % "
-                 f"(≥ {_f(100 * r.get('holdout_gap_reduction_systematic_lower95', math.nan), 3)} %) |")
+                 f"{_f(r['delta_chi2_means'], 3)} | {_f(r['p_fit'], 2)} | {_pc(r['holdout_gap_reduction'])} | "
+                 f"{_pc(r.get('holdout_gap_reduction_systematic', math.nan))} "
+                 f"(≥ {_pc(r.get('holdout_gap_reduction_systematic_lower95', math.nan))}) |")
     if doc["unavailable_effects"]:
         L += [""] + [f"- not examined: {e}: {why}" for e, why in doc["unavailable_effects"].items()]
     if doc["plan"]["dropped"]:

@@ -557,17 +557,21 @@ def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, systematic: 
     ``systematic``: of their parts beyond noise.  Without a model-form gap a standardised gap has
     E z² = 1, so Σ z² - n estimates the squared systematic gap of n statistics; the reduction is
     1 - sqrt(max(Σ z² - n, 0) / (Σ z_base² - n)), NaN when the "before" is itself within noise.  The
-    plain ratio cannot pass 1 - sqrt(n / Σ z_base²) even for a perfect model (4 held-out means
-    4.5 SE off: 70 %).
+    plain ratio expects no more than 1 - sqrt(n / Σ z_base²) even from a perfect model (four held-out
+    means 3.3 SE off each: 70 %).
     """
     if not mask.any():
         return math.nan
-    a = float(np.nansum(z[mask] ** 2))
-    b = float(np.nansum(z_base[mask] ** 2))
+    a, b, n = _held_sums(z, z_base, mask)
     if systematic:
-        n = float(np.sum(np.isfinite(z_base[mask])))
         return 1.0 - math.sqrt(max(a - n, 0.0) / (b - n)) if b > n else math.nan
     return 1.0 - math.sqrt(a / b) if b > 0 else math.nan
+
+
+def _held_sums(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray) -> tuple[float, float, float]:
+    # Σ z², Σ z_base² over mask and the number of statistics in it
+    return (float(np.nansum(z[mask] ** 2)), float(np.nansum(z_base[mask] ** 2)),
+            float(np.sum(np.isfinite(z_base[mask]))))
 
 
 def _systematic_lower(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, q: float = 0.95) -> float:
@@ -577,10 +581,8 @@ def _systematic_lower(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, q: fl
 
     if not mask.any():
         return math.nan
-    a = float(np.nansum(z[mask] ** 2))
-    b = float(np.nansum(z_base[mask] ** 2))
-    n = float(np.sum(np.isfinite(z_base[mask])))
-    if not b > n or n == 0:
+    a, b, n = _held_sums(z, z_base, mask)
+    if not b > n:
         return math.nan
     if stats.chi2.cdf(a, n) <= 1.0 - q:
         lam = 0.0
