@@ -55,7 +55,8 @@ def gap_chart(diag, path: Path) -> Path:
     ax.axvline(0, color="k", lw=0.8)
     ax.set_xlabel("z = (simulated - measured) / combined SE (clipped at ±30)")
     ax.set_title("Gap per statistic ([H] = held out)")
-    ax.legend(fontsize=7, loc="lower right")
+    # below the axes: inside, it covered the bars of the last statistics
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, frameon=False)
     if ranking:
         names = [r["effect"] for r in ranking]
         sc = np.array([r["score"] for r in ranking])
@@ -79,7 +80,7 @@ def gap_chart(diag, path: Path) -> Path:
     fig.suptitle(doc["verdict"]["text"][:160] + ("..." if len(doc["verdict"]["text"]) > 160 else ""), fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
 
