@@ -103,7 +103,8 @@ def main() -> None:
     ap.add_argument("--levels", type=int, default=4)
     ap.add_argument("--bootstrap", type=int, default=200)
     ap.add_argument("--verify", type=int, default=3)
-    ap.add_argument("--repeats", type=int, default=None, help="simulated repeats per point (default: the template's)")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="the template's simulation.repeats (observations with repeats of their own keep them)")
     ap.add_argument("--workers", type=int, default=None)
     a = ap.parse_args()
     cache = a.out / "cache"

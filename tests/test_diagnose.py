@@ -84,9 +84,11 @@ def test_study_file_errors_name_the_key(tmp_path, cli):
         "data": text.replace("data = { mean = 0.05, sd = 0.002, n = 30 }", "data = { mean = 0.05 }", 1),
         "statistic": text.replace("spread = false", 'spread = false\nstatistic = "mode"', 1),
         "median": text.replace("spread = false", 'spread = false\nstatistic = "median"', 1),
+        "repeats": text.replace("spread = false", "spread = false\nrepeats = 2", 1),
     }
     expect = {"typo": "repeatz", "role": "'test'", "observable": "bounce", "file": "does not exist", "data": "values",
-              "statistic": "'mode', expected mean or median", "median": "needs the repeats"}
+              "statistic": "'mode', expected mean or median", "median": "needs the repeats",
+              "repeats": "'drop_150'.repeats must be an integer >= 3"}
     for k, t in cases.items():
         p = tmp_path / f"{k}.toml"
         p.write_text(t)
@@ -123,6 +125,31 @@ def test_median_statistic_reads_writes_and_has_a_bootstrap_error(tmp_path, cli):
     y = np.concatenate([np.full(11, 1e-3), [0.1]])
     st = A.repeat_stats(y, np.random.default_rng(5))
     assert st["median"] == pytest.approx(1e-3) and st["mean"] > 8e-3
+
+
+def test_an_observation_can_have_repeats_of_its_own(tmp_path, cli):
+    # the cheap, scattered tests get more simulated repeats than the study's; the plan counts them, the
+    # evaluator runs them, the study file keeps them, and the other observations' runs (cache keys) stay the same
+    from gingercal.diagnose.model import Evaluator, ModelSpec, Point
+
+    s0 = drop_template(tmp_path, cli)
+    p = tmp_path / "r.toml"
+    p.write_text((tmp_path / "t.toml").read_text().replace("spread = false", "spread = false\nrepeats = 5", 1))
+    s = read_study(p)
+    assert s.observation_repeats == (5, 3, 3) and s0.observation_repeats == (3, 3, 3)
+    assert read_study(write_study(tmp_path / "again.toml", s)).observation_repeats == (5, 3, 3)
+    opts = DiagnoseOptions(effects=("speed_restitution",), levels=3, verify=0, extra_tests=False)
+    assert make_plan(s, opts, ["speed_restitution"], 0).per_point == 11
+    cache = tmp_path / "cache"
+    ev = Evaluator(ModelSpec.of(s, cache), s.observations, s.observation_repeats, s.seed, cache)
+    ev0 = Evaluator(ModelSpec.of(s0, cache), s0.observations, s0.repeats, s0.seed, cache)
+    pt = Point("baseline")
+    assert [ev._spec(i, pt, r, s.seed).folder_name for i, r in zip(range(3), ev.repeats)][1:] == \
+        [ev0._spec(i, pt, 3, s0.seed).folder_name for i in range(3)][1:]
+    res = ev.run([pt], observations=[0])
+    assert res[("baseline", "drop_150")].shape == (5,) and ev.simulations == 5
+    with pytest.raises(ValueError, match="2 repeat counts for 3"):
+        Evaluator(ModelSpec.of(s, cache), s.observations, (3, 3), s.seed, cache)
 
 
 def test_refit_prior_is_the_calibration_ci(tmp_path, cli):

@@ -203,11 +203,12 @@ class ObservationTask:
 
     spec: ModelSpec
     observations: tuple
-    repeats: int
+    repeats: tuple   # per observation
 
     def __call__(self, run: RunSpec, folder: Path) -> dict[str, Any]:
         p = dict(run.params)
-        obs = self.observations[int(p.pop("obs"))]
+        i = int(p.pop("obs"))
+        obs = self.observations[i]
         effect = value = None
         theta = []
         for k, v in p.items():
@@ -217,7 +218,7 @@ class ObservationTask:
             else:
                 theta.append((name, v))
         out = simulate_observation(self.spec, obs, Point(run.run_id, effect, value, tuple(sorted(theta))),
-                                   self.repeats, run.seed)
+                                   self.repeats[i], run.seed)
         out["observation"] = obs[0]
         return out
 
@@ -250,7 +251,9 @@ class Evaluator:
     ----------
     spec : ModelSpec
     observations : sequence of Observation
-    repeats, seed : int
+    repeats : int or sequence of int
+        Simulation repeats per point: one for all observations, or one per observation.
+    seed : int
     root : path
         The run cache (one folder per run, named by its content hash).
     scheduler, cluster, workers : passed to the batch runner (local pool by default; Dask when given).
@@ -258,7 +261,7 @@ class Evaluator:
         The batch runner's per-run progress.
     """
 
-    def __init__(self, spec: ModelSpec, observations: Sequence[Observation], repeats: int, seed: int,
+    def __init__(self, spec: ModelSpec, observations: Sequence[Observation], repeats: int | Sequence[int], seed: int,
                  root: str | Path, scheduler: str | None = None, cluster: str | None = None,
                  workers: int | None = None, progress: Callable | None = None) -> None:
         from gingercal import __version__
@@ -266,7 +269,10 @@ class Evaluator:
         self.spec = spec
         self.observations = list(observations)
         self.keys = tuple(observation_key(o) for o in self.observations)
-        self.repeats = int(repeats)
+        reps = [repeats] * len(self.observations) if isinstance(repeats, (int, np.integer)) else list(repeats)
+        if len(reps) != len(self.observations):
+            raise ValueError(f"Evaluator: {len(reps)} repeat counts for {len(self.observations)} observations")
+        self.repeats = tuple(int(r) for r in reps)
         self.seed = int(seed)
         self.root = Path(root)
         self.batch_opts = {"scheduler": scheduler, "cluster": cluster, "workers": workers}
@@ -285,15 +291,17 @@ class Evaluator:
 
     def run(self, points: Sequence[Point], observations: Sequence[int] | None = None, repeats: int | None = None,
             seed: int | None = None) -> dict[tuple[str, str], np.ndarray]:
-        """{(point label, observation name): per-repeat values (NaN where not measurable)} for every pair."""
-        reps = self.repeats if repeats is None else int(repeats)
+        """{(point label, observation name): per-repeat values (NaN where not measurable)} for every pair.
+
+        ``repeats`` overrides every observation's repeats."""
+        reps = self.repeats if repeats is None else (int(repeats),) * len(self.observations)
         sd = self.seed if seed is None else int(seed)
         idx = range(len(self.observations)) if observations is None else observations
         task = ObservationTask(self.spec, self.keys, reps)
         specs, where = [], {}
         for p in points:
             for i in idx:
-                s = self._spec(i, p, reps, sd)
+                s = self._spec(i, p, reps[i], sd)
                 if s.folder_name not in where:
                     specs.append(s)
                 where[(p.label, self.keys[i][0])] = s.folder_name
@@ -301,8 +309,8 @@ class Evaluator:
         if report.failed:
             name, err = next(iter(report.failed.items()))
             raise BatchError(f"diagnose: {len(report.failed)} simulation run(s) failed, e.g. {name}: {err}")
-        self.simulations += sum(int(report.results[n].get("simulations", reps)) for n in report.finished)
-        self.reused += sum(int(report.results[n].get("simulations", reps)) for n in report.skipped)
+        self.simulations += sum(int(report.results[n]["simulations"]) for n in report.finished)
+        self.reused += sum(int(report.results[n]["simulations"]) for n in report.skipped)
         self.wall_s += report.wall_s
         out = {}
         for key, name in where.items():

@@ -193,8 +193,13 @@ def markdown(diag, study) -> str:
     c = doc["cost"]
     L += ["", "## Cost", "", f"{c['simulations_run']} scene simulations run, {c['simulations_reused']} reused from the "
               f"cache; {_f(c['wall_seconds'], 3)} s wall. Effects examined: {', '.join(doc['plan']['effects']) or 'none'} "
-              f"at {doc['plan']['levels']} levels each; {study.repeats} repeats per observation and point.", ""]
+              f"at {doc['plan']['levels']} levels each; {_repeats_text(study)} per point.", ""]
     return "\n".join(L) + "\n"
+
+
+def _repeats_text(study) -> str:
+    own = [f"{o.name} {o.repeats}" for o in study.observations if o.repeats is not None]
+    return f"{study.repeats} repeats per observation" + (f" ({', '.join(own)})" if own else "")
 
 
 def write_outputs(diag, study, options, levels, fits, base_fit, defs, y, sig) -> None:

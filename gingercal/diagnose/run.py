@@ -148,7 +148,7 @@ def extra_test_menu(study: Study) -> list[Observation]:
 
 def make_plan(study: Study, options: DiagnoseOptions, available: Sequence[str], n_menu: int) -> Plan:
     """The simulations each part costs; parts dropped (in a stated order) until the budget holds."""
-    per_point = len(study.observations) * study.repeats
+    per_point = sum(study.observation_repeats)
     P = len(study.refit)
 
     def needed(effects, levels, verify, extra):
@@ -298,7 +298,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         if progress is not None:
             progress({"stage": stage["name"], "status": status, "done": done, "total": total, "run": folder})
 
-    ev = Evaluator(spec, study.observations, study.repeats, study.seed, cache, scheduler, cluster, workers,
+    ev = Evaluator(spec, study.observations, study.observation_repeats, study.seed, cache, scheduler, cluster, workers,
                    batch_progress)
     th0 = tuple(sorted(theta.items()))
 

@@ -33,7 +33,7 @@ UNIT_SUFFIXES = {"_mm": 1.0e-3, "_m": 1.0, "_deg": 1.0, "_s": 1.0}
 _TOP = {"format", "format_version", "title", "materials", "clump", "population", "mesh", "mesh_units", "wall",
         "engine", "simulation", "observation"}
 _SIM = {"repeats", "seed", "refit", "refit_prior", "refit_ci95", "reference_speed"}
-_OBS = {"name", "scene", "observable", "role", "spread", "statistic", "options", "data", "note"}
+_OBS = {"name", "scene", "observable", "role", "spread", "statistic", "repeats", "options", "data", "note"}
 STATISTICS = ("mean", "median")
 _DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd"}
 
@@ -93,6 +93,10 @@ class Observation:
         quantity whose repeats are mostly small with a few large ones (a roll where most pieces stop
         and one in ten rolls away), follows the typical repeat instead of the rare one; it needs the
         repeats, not a published summary.
+    repeats : int or None
+        Simulation repeats of this observation per model point (None: the study's).  A cheap test whose
+        repeats scatter widely (a lying drop, a roll) buys a tighter simulated mean with more repeats than a
+        slow test whose repeats agree to a percent (a tilt).
     """
 
     name: str
@@ -104,6 +108,7 @@ class Observation:
     spread: bool = True
     note: str = ""
     statistic: str = "mean"
+    repeats: int | None = None
 
     @property
     def compares_spread(self) -> bool:
@@ -123,7 +128,7 @@ class Study:
         The scan of the template piece (the resolution effect re-fills it).
     observations : tuple of Observation
     repeats : int
-        Simulation repeats per observation and model point.
+        Simulation repeats per observation and model point, where the observation sets none of its own.
     seed : int
     refit : tuple of str
         Calibrated parameters the diagnosis may re-fit (``pair.property``).
@@ -161,6 +166,11 @@ class Study:
     def shape_path(self) -> Path:
         return self.clump if self.clump is not None else self.population  # type: ignore[return-value]
 
+    @property
+    def observation_repeats(self) -> tuple:
+        """Simulation repeats per model point of each observation (its own, or the study's)."""
+        return tuple(self.repeats if o.repeats is None else o.repeats for o in self.observations)
+
     def by_role(self, role: str) -> list[Observation]:
         return [o for o in self.observations if o.role == role]
 
@@ -194,6 +204,8 @@ class Study:
                                  "spread": o.spread}
             if o.statistic != "mean":
                 d["statistic"] = o.statistic
+            if o.repeats is not None:
+                d["repeats"] = o.repeats
             if o.note:
                 d["note"] = o.note
             if o.options:
@@ -405,12 +417,17 @@ def read_study(path: str | os.PathLike) -> Study:
         statistic = o.get("statistic", "mean")
         if statistic not in STATISTICS:
             raise _fail(path, f"{where}.statistic is {statistic!r}, expected mean or median")
+        obs_repeats = o.get("repeats")
+        if obs_repeats is not None and (isinstance(obs_repeats, bool) or not isinstance(obs_repeats, int)
+                                        or obs_repeats < 3):
+            raise _fail(path, f"{where}.repeats must be an integer >= 3 (simulation repeats of this observation), "
+                              f"found {obs_repeats!r}")
         measured = _measured(path, f"{where}.data", o.get("data"))
         if statistic == "median" and measured.values is None:
             raise _fail(path, f"{where}: statistic = \"median\" needs the repeats (data.values or data.csv), not a "
                               "published mean and SD")
         obs.append(Observation(name, scene, observable, role, dict(options), measured, spread, str(o.get("note", "")),
-                               statistic))
+                               statistic, obs_repeats))
     return Study(path, str(doc.get("title", path.stem)), materials, clump, population, mesh, mesh_units, wall,
                  tuple(obs), int(repeats), int(seed), tuple(refit), prior, refit_ci95=refit_ci95, reference_speed=vref,
                  engine=dict(engine))
