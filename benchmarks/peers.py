@@ -9,14 +9,16 @@ template, 0.5 s: stepping time).  Stepping time excludes set-up and compilation,
 When ``liggghts`` is on the PATH, the peers' own decks (shared/peers/liggghts, run from a copy of
 shared/peers in a temporary folder) run on S2 and S3, serial and ``mpirun -np 2`` (when ``mpirun``
 is there), alternated with gingercal's runs: each repeat runs gingercal, then LIGGGHTS serial, then
-LIGGGHTS -np 2.  LIGGGHTS' stepping time is the sum of its "Loop time" lines (as the peers'
+LIGGGHTS -np 2, then (when ``yade`` is on the PATH) Yade -j2 on S2 at N = 2000 and on S3.
+LIGGGHTS' stepping time is the sum of its "Loop time" lines (as the peers'
 collect_results.py), per sphere-step.  The bar of the engine issue is printed with the ratio
 gingercal / bar (<= 1 meets it): half of the faster LIGGGHTS configuration's median.  Without
 LIGGGHTS the script says so and prints the figures the peers gave on this machine
-(shared/peers/results-2026-12-14.json) for reference.  Yade is not driven from here.
+(shared/peers/results-2026-12-14.json) for reference.  Yade's stepping time is the wall time inside its
+``O.run`` calls (its deck's yade_log.json), and its bar a tenth of its median (issue 4: S2 at N = 2000, and S3).
 
 Run:  .venv/bin/python benchmarks/peers.py [--scenes s1 s2 s3] [--n 2000 8000] [--seeds 1] [--repeats 3]
-      [--no-peer] [--peer-np 1 2]
+      [--no-peer] [--peer-np 1 2] [--no-yade] [--yade-threads 2] [--yade-max-n 2000]
 """
 
 from __future__ import annotations
@@ -197,8 +199,12 @@ def liggghts_available() -> bool:
     return shutil.which("liggghts") is not None
 
 
-class Liggghts:
-    """The peers' LIGGGHTS decks, run from a copy of shared/peers under ``workdir`` (they write runs/ there)."""
+def yade_available() -> bool:
+    return shutil.which("yade") is not None
+
+
+class PeerDecks:
+    """The peers' decks, run from one copy of shared/peers under ``workdir`` (they write runs/ there)."""
 
     def __init__(self, workdir: Path) -> None:
         self.root = workdir / "peers"
@@ -208,16 +214,24 @@ class Liggghts:
                 f.chmod(0o755 if f.is_dir() or f.suffix == ".sh" else 0o644)
         self.count = 0
 
-    @staticmethod
-    def ranks(wanted: list[int]) -> list[int]:
-        """The rank counts that can run here (``mpirun`` is needed above 1)."""
-        return [k for k in wanted if k == 1 or shutil.which("mpirun") is not None]
-
     def _init(self, n: int) -> None:
         init = self.root / "runs" / f"init_{n}"
         if not (init / "init.data").exists():
             subprocess.run([sys.executable, str(self.root / "common" / "gen_init.py"), str(n), str(init)], check=True,
                            capture_output=True)
+
+    def _run(self, script: str, args: list, run: Path) -> None:
+        subprocess.run(["bash", str(self.root / script), *map(str, args), str(run)], check=True, capture_output=True,
+                       cwd=self.root)
+
+
+class Liggghts(PeerDecks):
+    """LIGGGHTS 3.8 on the peers' decks (shared/peers/liggghts)."""
+
+    @staticmethod
+    def ranks(wanted: list[int]) -> list[int]:
+        """The rank counts that can run here (``mpirun`` is needed above 1)."""
+        return [k for k in wanted if k == 1 or shutil.which("mpirun") is not None]
 
     @staticmethod
     def _loops(run: Path) -> list[tuple[float, int, int]]:
@@ -234,8 +248,7 @@ class Liggghts:
         self._init(n)
         self.count += 1
         run = self.root / "runs" / f"h_s2_N{n}_np{ranks}_{self.count}"
-        subprocess.run(["bash", str(self.root / "liggghts" / "run_s2.sh"), str(n), str(ranks), str(total), str(run)],
-                       check=True, capture_output=True, cwd=self.root)
+        self._run("liggghts/run_s2.sh", [n, ranks, total], run)
         loops = self._loops(run)
         steps = sum(lp[1] for lp in loops)
         loop_s = sum(lp[0] for lp in loops)
@@ -246,28 +259,64 @@ class Liggghts:
         self._init(2000)  # run_s3.sh takes the cylinder mesh from runs/init_2000
         self.count += 1
         run = self.root / "runs" / f"h_s3_np{ranks}_{self.count}"
-        subprocess.run(["bash", str(self.root / "liggghts" / "run_s3.sh"), str(ranks), str(total), str(run)],
-                       check=True, capture_output=True, cwd=self.root)
+        self._run("liggghts/run_s3.sh", [ranks, total], run)
         loop_s, steps, nsph = self._loops(run)[-1]
         return {"ranks": ranks, "steps": steps, "spheres": nsph, "loop_s": loop_s,
                 "per_sphere_step_s": loop_s / (nsph * steps)}
 
 
-def _bar_line(label: str, ours: list[float], peer: dict[int, list[float]], fraction: float = 0.5) -> dict:
-    """Print gingercal's median against ``fraction`` x the faster LIGGGHTS configuration's median."""
+class Yade(PeerDecks):
+    """Yade 2023.02a on the peers' decks (shared/peers/yade), ``-j THREADS``; stepping = wall time inside O.run."""
+
+    def _log(self, run: Path) -> dict:
+        p = run / "yade_log.json"
+        if not p.exists():
+            tail = (run / "screen.txt").read_text(errors="replace")[-400:] if (run / "screen.txt").exists() else ""
+            raise RuntimeError(f"Yade wrote no yade_log.json in {run}: {tail}")
+        return json.loads(p.read_text())
+
+    def s2(self, n: int, threads: int, total: float) -> dict:
+        """One S2 run (the shared packing; Yade's own elastic-plastic rolling spring, shared/spec/peers.md)."""
+        self._init(n)
+        self.count += 1
+        run = self.root / "runs" / f"y_s2_N{n}_j{threads}_{self.count}"
+        self._run("yade/run_s2.sh", [n, threads, total], run)
+        lg = self._log(run)
+        return {"n": n, "threads": threads, "steps": lg["steps"], "loop_s": lg["loop_wall_s"],
+                "per_sphere_step_s": lg["loop_wall_s"] / (n * lg["steps"])}
+
+    def s3(self, threads: int, total: float) -> dict:
+        self._init(2000)  # run_s3.sh takes the cylinder mesh from runs/init_2000
+        self.count += 1
+        run = self.root / "runs" / f"y_s3_j{threads}_{self.count}"
+        self._run("yade/run_s3.sh", [threads, total], run)
+        lg = self._log(run)
+        return {"threads": threads, "steps": lg["steps"], "spheres": lg["nspheres"], "loop_s": lg["loop_wall_s"],
+                "per_sphere_step_s": lg["loop_wall_s"] / (lg["nspheres"] * lg["steps"])}
+
+
+def _config(engine: str, k: int) -> str:
+    if engine == "Yade":
+        return f"Yade -j{k}"
+    return "LIGGGHTS serial" if k == 1 else f"LIGGGHTS mpirun -np {k}"
+
+
+def _bar_line(label: str, ours: list[float], peer: dict[int, list[float]], fraction: float = 0.5,
+              engine: str = "LIGGGHTS") -> dict:
+    """Print gingercal's median against ``fraction`` x the peer's fastest configuration's median."""
     g = statistics.median(ours)
     meds = {k: statistics.median(v) for k, v in peer.items() if v}
     for k, v in meds.items():
-        print(f"{label}: LIGGGHTS {'serial' if k == 1 else f'mpirun -np {k}'} median {v:.3e} s/sphere-step over "
-              f"{len(peer[k])} runs; gingercal / LIGGGHTS = {g / v:.2f}")
+        print(f"{label}: {_config(engine, k)} median {v:.3e} s/sphere-step over {len(peer[k])} runs; "
+              f"gingercal / {engine} = {g / v:.2f}")
     if not meds:
         return {}
     best = min(meds, key=meds.get)
     bar = fraction * meds[best]
     verdict = "meets" if g <= bar else "misses"
-    print(f"{label}: bar = {fraction} x LIGGGHTS {'serial' if best == 1 else f'-np {best}'} = {bar:.3e}; gingercal "
+    print(f"{label}: bar = {fraction} x {_config(engine, best)} = {bar:.3e}; gingercal "
           f"median {g:.3e} = {g / bar:.2f} x the bar ({verdict} it)")
-    return {"liggghts_median_s": {str(k): v for k, v in meds.items()}, "bar_s": bar, "ratio_to_bar": g / bar}
+    return {f"{engine.lower()}_median_s": {str(k): v for k, v in meds.items()}, "bar_s": bar, "ratio_to_bar": g / bar}
 
 
 def main(argv=None) -> int:
@@ -282,7 +331,17 @@ def main(argv=None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="do not run LIGGGHTS even when it is installed")
     ap.add_argument("--peer-np", type=int, nargs="+", default=[1, 2], help="LIGGGHTS rank counts (mpirun above 1)")
     ap.add_argument("--s3-total", type=float, default=0.5, help="S3 simulated time, s")
+    ap.add_argument("--no-yade", action="store_true", help="do not run Yade even when it is installed")
+    ap.add_argument("--yade-threads", type=int, nargs="+", default=[2], help="Yade -j values (the bar: -j2)")
+    ap.add_argument("--yade-max-n", type=int, default=2000,
+                    help="run Yade on S2 up to this N (its bar is on N = 2000; one 4 s run there takes ~75 s)")
     args = ap.parse_args(argv)
+    yade = yade_available() and not args.no_yade
+    print(f"Yade found ({shutil.which('yade')}): its decks run alternated too, -j {args.yade_threads}" if yade else
+          "Yade runs skipped (--no-yade)" if args.no_yade else
+          "Yade is NOT installed here (`apt-get install yade`): no Yade ratio is measured; the peers' figure on "
+          "this machine was S2 N=2000 -j2 2.0e-6, S3 -j2 5.7e-7 s/sphere-step (shared/spec/peers.md)")
+    yade_threads = args.yade_threads if yade else []
     peer = liggghts_available() and not args.no_peer
     if peer:
         ranks = Liggghts.ranks(args.peer_np)
@@ -299,6 +358,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         lg = Liggghts(work) if peer else None
+        ya = Yade(work) if yade else None
         if "s1" in args.scenes:
             r = s1(args.rolling)
             res["s1"] = r
@@ -310,6 +370,7 @@ def main(argv=None) -> int:
             for n in args.n:
                 times, angles = [], []
                 peer_times: dict[int, list[float]] = {nr: [] for nr in ranks}
+                yade_times: dict[int, list[float]] = {nt: [] for nt in yade_threads} if n <= args.yade_max_n else {}
                 for k in range(max(args.repeats, args.seeds) if n == args.n[0] else args.repeats):
                     seed = 12345 + (k if k < args.seeds else 0)
                     r = s2(n, seed, args.rolling, work, args.total)
@@ -326,6 +387,11 @@ def main(argv=None) -> int:
                               f"{p['per_sphere_step_s']:.3e} s/sphere-step ({p['steps']} steps, "
                               f"loop {p['loop_s']:.1f} s)",
                               flush=True)
+                    for nt in yade_times if k < args.repeats else []:
+                        p = ya.s2(n, nt, args.total)
+                        yade_times[nt].append(p["per_sphere_step_s"])
+                        print(f"S2 N={n} Yade -j{nt}: {p['per_sphere_step_s']:.3e} s/sphere-step ({p['steps']} steps, "
+                              f"stepping {p['loop_s']:.1f} s)", flush=True)
                 row = {"n": n, "median_per_sphere_step_s": statistics.median(times), "runs": times, "angles_deg": angles}
                 if len(angles) > 1:
                     row["angle_mean_deg"] = statistics.mean(angles)
@@ -335,9 +401,13 @@ def main(argv=None) -> int:
                 if ranks:
                     row["peer"] = _bar_line(f"S2 N={n}", times, peer_times)
                     row["liggghts_runs"] = {str(k): v for k, v in peer_times.items()}
+                if yade_times:
+                    row["yade"] = _bar_line(f"S2 N={n}", times, yade_times, 0.1, "Yade")
+                    row["yade_runs"] = {str(k): v for k, v in yade_times.items()}
         if "s3" in args.scenes:
             times = []
             peer_times = {nr: [] for nr in ranks}
+            yade_times = {nt: [] for nt in yade_threads}
             for _ in range(args.repeats):
                 times.append(s3(args.rolling, args.s3_total)["per_sphere_step_s"])
                 print(f"S3 gingercal: {times[-1]:.3e} s/sphere-step", flush=True)
@@ -346,13 +416,20 @@ def main(argv=None) -> int:
                     peer_times[nr].append(p["per_sphere_step_s"])
                     print(f"S3 LIGGGHTS {'serial' if nr == 1 else f'-np {nr}'}: {p['per_sphere_step_s']:.3e} "
                           f"s/sphere-step ({p['spheres']} spheres, {p['steps']} steps)", flush=True)
+                for nt in yade_threads:
+                    p = ya.s3(nt, args.s3_total)
+                    yade_times[nt].append(p["per_sphere_step_s"])
+                    print(f"S3 Yade -j{nt}: {p['per_sphere_step_s']:.3e} s/sphere-step ({p['spheres']} spheres, "
+                          f"{p['steps']} steps)", flush=True)
             res["s3"] = {"median_per_sphere_step_s": statistics.median(times), "runs": times}
             print(f"S3 500 clumps x 10: median {statistics.median(times):.3e} s/sphere-step over {len(times)} runs")
+            # the S3 bar is the stricter of half of LIGGGHTS' faster configuration and a tenth of Yade's
             if ranks:
-                # the issue's S3 bar is the stricter of half of LIGGGHTS' faster configuration and a tenth of
-                # Yade's (5.7e-8 from the peers' own figures; Yade is not run here)
                 res["s3"]["peer"] = _bar_line("S3", times, peer_times)
                 res["s3"]["liggghts_runs"] = {str(k): v for k, v in peer_times.items()}
+            if yade_threads:
+                res["s3"]["yade"] = _bar_line("S3", times, yade_times, 0.1, "Yade")
+                res["s3"]["yade_runs"] = {str(k): v for k, v in yade_times.items()}
     if args.json:
         args.json.write_text(json.dumps(res, indent=2, default=float))
     return 0
