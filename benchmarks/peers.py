@@ -18,7 +18,7 @@ LIGGGHTS the script says so and prints the figures the peers gave on this machin
 ``O.run`` calls (its deck's yade_log.json), and its bar a tenth of its median (issue 4: S2 at N = 2000, and S3).
 
 Run:  .venv/bin/python benchmarks/peers.py [--scenes s1 s2 s3] [--n 2000 8000] [--seeds 1] [--repeats 3]
-      [--no-peer] [--peer-np 1 2] [--no-yade] [--yade-threads 2] [--yade-max-n 2000]
+      [--no-peer] [--peer-np 1 2] [--parallel auto|on|off] [--no-yade] [--yade-threads 2] [--yade-max-n 2000]
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def s1(rolling: str) -> dict:
 # -- S2 -----------------------------------------------------------------------------------------
 
 
-def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0) -> dict:
+def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0, parallel: bool | None = None) -> dict:
     """The cylinder-lift repose scene from the shared initial packing; returns timings and the final pile."""
     init = workdir / f"init_{n}_{seed}"
     subprocess.run([sys.executable, str(PEERS / "common" / "gen_init.py"), str(n), str(init), "--seed", str(seed)],
@@ -110,7 +110,8 @@ def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0) -> di
     st = spheres(xyzr[:, :3], xyzr[:, 3], P.RHO_P)
     height = max(P.CYL_H, float(xyzr[:, 2].max() + 2 * P.R))  # the fill extension of tall columns, as one wall
     cyl = Cylinder((0.0, 0.0, height / 2), (0.0, 0.0, 1.0), P.CYL_D / 2, height)
-    settings = EngineSettings(rolling_model=rolling, time_step=P.dt_s2(), skin=0.004, max_impact_speed=1.0)
+    settings = EngineSettings(rolling_model=rolling, time_step=P.dt_s2(), skin=0.004, max_impact_speed=1.0,
+                              parallel=parallel)
     t0 = time.perf_counter()
     sim = Simulation(st, materials(), [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0)), cyl], settings)
     setup = time.perf_counter() - t0
@@ -168,7 +169,7 @@ def clump10() -> ClumpTemplate:
     return ClumpTemplate((c - com) @ vec, r, m, w)
 
 
-def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867) -> dict:
+def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867, parallel: bool | None = None) -> dict:
     tpl = clump10()
     ext = float(np.max(np.linalg.norm(tpl.centres, axis=1) + tpl.radii))
     rng = np.random.default_rng(seed)
@@ -183,7 +184,7 @@ def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867) -> 
     quat /= np.linalg.norm(quat, axis=1)[:, None]
     st = assemble([tpl], np.zeros(n, dtype=int), np.array(pos), quat)
     settings = EngineSettings(rolling_model=rolling, time_step=P.DT_FRACTION * P.rayleigh_dt(0.005), skin=0.002,
-                              max_impact_speed=4.0)
+                              max_impact_speed=4.0, parallel=parallel)
     walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0)), Cylinder((0.0, 0.0, 0.45), (0.0, 0.0, 1.0), P.CYL_D / 2, 0.9)]
     sim = Simulation(st, materials(), walls, settings)
     sim.run(1)
@@ -331,6 +332,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="do not run LIGGGHTS even when it is installed")
     ap.add_argument("--peer-np", type=int, nargs="+", default=[1, 2], help="LIGGGHTS rank counts (mpirun above 1)")
     ap.add_argument("--s3-total", type=float, default=0.5, help="S3 simulated time, s")
+    ap.add_argument("--parallel", choices=["auto", "on", "off"], default="auto",
+                    help="gingercal's kernels: by size (auto: parallel from 4000 spheres), always or never parallel")
     ap.add_argument("--no-yade", action="store_true", help="do not run Yade even when it is installed")
     ap.add_argument("--yade-threads", type=int, nargs="+", default=[2], help="Yade -j values (the bar: -j2)")
     ap.add_argument("--yade-max-n", type=int, default=2000,
@@ -342,6 +345,7 @@ def main(argv=None) -> int:
           "Yade is NOT installed here (`apt-get install yade`): no Yade ratio is measured; the peers' figure on "
           "this machine was S2 N=2000 -j2 2.0e-6, S3 -j2 5.7e-7 s/sphere-step (shared/spec/peers.md)")
     yade_threads = args.yade_threads if yade else []
+    par = {"auto": None, "on": True, "off": False}[args.parallel]
     peer = liggghts_available() and not args.no_peer
     if peer:
         ranks = Liggghts.ranks(args.peer_np)
@@ -354,7 +358,9 @@ def main(argv=None) -> int:
                "no ratio is measured")
               + ". Reference figures measured by the peers on this machine (idle): S2 N=2000 LIGGGHTS -np 2 2.3e-7, "
               "serial 3.4e-7 s/sphere-step; N=8000 -np 2 2.8e-7; S3 Yade -j2 5.7e-7 (shared/spec/peers.md).")
-    res: dict = {"rolling_model": args.rolling}
+    import numba
+
+    res: dict = {"rolling_model": args.rolling, "parallel": args.parallel, "numba_threads": numba.get_num_threads()}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         lg = Liggghts(work) if peer else None
@@ -373,7 +379,7 @@ def main(argv=None) -> int:
                 yade_times: dict[int, list[float]] = {nt: [] for nt in yade_threads} if n <= args.yade_max_n else {}
                 for k in range(max(args.repeats, args.seeds) if n == args.n[0] else args.repeats):
                     seed = 12345 + (k if k < args.seeds else 0)
-                    r = s2(n, seed, args.rolling, work, args.total)
+                    r = s2(n, seed, args.rolling, work, args.total, par)
                     times.append(r["per_sphere_step_s"])
                     if k < args.seeds and n <= 2000:
                         angles.append(repose_angle(r["final"], work))
@@ -409,7 +415,7 @@ def main(argv=None) -> int:
             peer_times = {nr: [] for nr in ranks}
             yade_times = {nt: [] for nt in yade_threads}
             for _ in range(args.repeats):
-                times.append(s3(args.rolling, args.s3_total)["per_sphere_step_s"])
+                times.append(s3(args.rolling, args.s3_total, parallel=par)["per_sphere_step_s"])
                 print(f"S3 gingercal: {times[-1]:.3e} s/sphere-step", flush=True)
                 for nr in ranks:
                     p = lg.s3(nr, args.s3_total)
