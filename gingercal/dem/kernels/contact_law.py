@@ -29,7 +29,7 @@ SQRT56 = math.sqrt(5.0 / 6.0)
 CDT, CDT_LIGGGHTS, EPSD = 0, 1, 2
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def rotate_into_plane(x0, x1, x2, nx, ny, nz):
     """The tangential history (x0, x1, x2) rotated into the plane normal to unit n, keeping its length."""
     old2 = x0 * x0 + x1 * x1 + x2 * x2
@@ -64,7 +64,7 @@ def lever_torque(a, nx, ny, nz, fx, fy, fz):
     return a * (ny * fz - nz * fy), a * (nz * fx - nx * fz), a * (nx * fy - ny * fx)
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip, dt, x0, x1, x2):
     """Contact force on body i of a contact with overlap ``delta``.
 
@@ -140,7 +140,7 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip,
     return -fn * nx + ftx, -fn * ny + fty, -fn * nz + ftz, fne, e_damp, e_fric, x0, x1, x2
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def friction_factor(ax, ay, az, nx, ny, nz, tx, ty, tz, kappa):
     """Anisotropy factor f = κ^{-1/2} cos²θ + κ^{1/2} sin²θ of one body's long axis a and the slip direction t.
 
@@ -161,7 +161,7 @@ def friction_factor(ax, ay, az, nx, ny, nz, tx, ty, tz, kappa):
     return c2 / math.sqrt(kappa) + math.sqrt(kappa) * (1.0 - c2)
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def anisotropy_factor(nx, ny, nz, vx, vy, vz, dt, x0, x1, x2, kappa, aix, aiy, aiz, ajx, ajy, ajz, two_bodies):
     """Factor of μ_s of a contact with anisotropic friction (κ = μ_across / μ_along).
 
@@ -215,7 +215,7 @@ def hertz_mindlin_ext(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, c
     return fx, fy, fz, fne, e_damp, e_fric, x0, x1, x2
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def effective_beta(e, v0, alpha, vref):
     """β of the speed-dependent restitution e_eff = clip(e (max(v0, 1e-3)/v_ref)^{-α}, 0.01, 0.99).
 
@@ -227,7 +227,7 @@ def effective_beta(e, v0, alpha, vref):
     return le / math.sqrt(le * le + math.pi * math.pi)
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def rolling_torque(model, mu_r, fne, nx, ny, nz, wix, wiy, wiz, wjx, wjy, wjz, arm_i, arm_j, Rr, Sn, Ir,
                    damping, dt, m0, m1, m2):
     """Rolling-resistance torques on bodies i and j.

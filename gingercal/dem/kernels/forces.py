@@ -29,7 +29,7 @@ from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_re
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
-@njit(**NJIT)
+@njit(**NJIT, inline="always")
 def long_axis(cquat, c):
     """World direction of clump c's body x axis (its long principal axis), the first column of R(q)."""
     w = cquat[c, 0]
