@@ -88,7 +88,7 @@ def test_study_file_errors_name_the_key(tmp_path, cli):
     }
     expect = {"typo": "repeatz", "role": "'test'", "observable": "bounce", "file": "does not exist", "data": "values",
               "statistic": "'mode', expected mean or median", "median": "needs the repeats",
-              "repeats": "'drop_150'.repeats must be an integer >= 3"}
+              "repeats": r"'drop_150'.repeats \(simulation repeats\) must be an integer >= 3"}
     for k, t in cases.items():
         p = tmp_path / f"{k}.toml"
         p.write_text(t)

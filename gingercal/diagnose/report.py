@@ -108,14 +108,14 @@ def profile_chart(levels: dict, fits: dict, path: Path) -> Path:
             ax.axhline(min(chis) + 3.84, color="0.6", ls="--", lw=0.8)
             ax.axvline(float(eff.from_fit(f.u)), color="tab:red", lw=0.8)
             if eff.transform == "log":
-                from matplotlib.ticker import LogLocator, NullFormatter
+                from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
                 ax.set_xscale("log")
                 # labels at the decades and at 2 and 5 only (the default labels every minor tick of a
                 # span under a decade or two, and they overlap)
                 ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
                 ax.xaxis.set_minor_formatter(NullFormatter())
-                ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x:g}"))
+                ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
         ax.set_title(e, fontsize=9)
         ax.set_xlabel(f"{eff.parameter} ({eff.unit})", fontsize=7)
         ax.set_ylabel("calibration chi-square", fontsize=7)

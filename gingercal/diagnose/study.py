@@ -221,6 +221,12 @@ class Study:
         return doc
 
 
+def _repeats(path: Path, where: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 3:
+        raise _fail(path, f"{where} (simulation repeats) must be an integer >= 3, found {value!r}")
+    return value
+
+
 def _fail(path: Path, msg: str) -> FileFormatError:
     return FileFormatError(f"{path}: {msg}")
 
@@ -345,9 +351,7 @@ def read_study(path: str | os.PathLike) -> Study:
     if not isinstance(sim, dict):
         raise _fail(path, "[simulation] must be a table")
     _check_keys(path, "[simulation]", sim, _SIM)
-    repeats = sim.get("repeats", 16)
-    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 3:
-        raise _fail(path, f"simulation.repeats must be an integer >= 3, found {repeats!r}")
+    repeats = _repeats(path, "simulation.repeats", sim.get("repeats", 16))
     seed = sim.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise _fail(path, f"simulation.seed must be an integer >= 0, found {seed!r}")
@@ -418,10 +422,8 @@ def read_study(path: str | os.PathLike) -> Study:
         if statistic not in STATISTICS:
             raise _fail(path, f"{where}.statistic is {statistic!r}, expected mean or median")
         obs_repeats = o.get("repeats")
-        if obs_repeats is not None and (isinstance(obs_repeats, bool) or not isinstance(obs_repeats, int)
-                                        or obs_repeats < 3):
-            raise _fail(path, f"{where}.repeats must be an integer >= 3 (simulation repeats of this observation), "
-                              f"found {obs_repeats!r}")
+        if obs_repeats is not None:
+            obs_repeats = _repeats(path, f"{where}.repeats", obs_repeats)
         measured = _measured(path, f"{where}.data", o.get("data"))
         if statistic == "median" and measured.values is None:
             raise _fail(path, f"{where}: statistic = \"median\" needs the repeats (data.values or data.csv), not a "
