@@ -38,16 +38,19 @@ from gingercal.diagnose.twin import make_twin  # noqa: E402
 #: bumpier than the model (an 8-sphere fill, drop_900 +17 SE; at 12 spheres, +5 SE on the bench, the re-fitted
 #: baseline absorbed the gap) and the rolling spring-dashpot nearly undamped (0.1; roll_45_downhill +6.6 SE at 0.05);
 #: population 0.2 (each dimension's SD 20 %, the lab's pieces 15-18 %): drop_900 +14, drop_150 +7 SE with twin
-#: seed 0 (the lying drops are heavy-tailed: the seed-11 case's bench gave a largest z of 4.1)
+#: seed 0 (the lying drops are heavy-tailed: the seed-11 case's bench gave a largest z of 4.1); cohesion 2e4 Pa
+#: (at 1e4 Pa the across tilt, its one held-out signal, sat 3.6 SE off: a perfect fit's plain held-out reduction
+#: is then expected at no more than 1 - sqrt(4 / 17) = 51 %, docs/diagnose.md "Why the plain reduction stops short")
 STRENGTHS = {
     "population": 0.20,
     "resolution": 8.0,
     "speed_restitution": 0.15,
     "rolling_model": 0.10,
     "anisotropic_friction": 1.3,
-    "cohesion": 1.0e4,
+    "cohesion": 2.0e4,
 }
-DEFAULT_CASES = [*STRENGTHS, "none:0", "none:1", "none:2", "none:3", "none:4", "rolling_convention"]
+DEFAULT_CASES = [*STRENGTHS, "population=0.3", "cohesion=10000", "none:0", "none:1", "none:2", "none:3", "none:4",
+                 "rolling_convention"]
 
 
 def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOptions, workers) -> dict:
