@@ -221,9 +221,14 @@ class PeerDecks:
             subprocess.run([sys.executable, str(self.root / "common" / "gen_init.py"), str(n), str(init)], check=True,
                            capture_output=True)
 
-    def _run(self, script: str, args: list, run: Path) -> None:
+    def _run(self, n_init: int, name: str, script: str, args: list) -> Path:
+        """Run ``script ARGS RUNDIR`` on the packing of ``n_init`` spheres in a fresh runs/NAME_COUNT; its folder."""
+        self._init(n_init)
+        self.count += 1
+        run = self.root / "runs" / f"{name}_{self.count}"
         subprocess.run(["bash", str(self.root / script), *map(str, args), str(run)], check=True, capture_output=True,
                        cwd=self.root)
+        return run
 
 
 class Liggghts(PeerDecks):
@@ -246,10 +251,7 @@ class Liggghts(PeerDecks):
 
     def s2(self, n: int, ranks: int, total: float) -> dict:
         """One S2 run (seed 12345, the shared packing); stepping time = sum of the loop times."""
-        self._init(n)
-        self.count += 1
-        run = self.root / "runs" / f"h_s2_N{n}_np{ranks}_{self.count}"
-        self._run("liggghts/run_s2.sh", [n, ranks, total], run)
+        run = self._run(n, f"h_s2_N{n}_np{ranks}", "liggghts/run_s2.sh", [n, ranks, total])
         loops = self._loops(run)
         steps = sum(lp[1] for lp in loops)
         loop_s = sum(lp[0] for lp in loops)
@@ -257,10 +259,8 @@ class Liggghts(PeerDecks):
 
     def s3(self, ranks: int, total: float) -> dict:
         """One S3 run; the timed run is the last loop (after the one-step insertion run), per sphere."""
-        self._init(2000)  # run_s3.sh takes the cylinder mesh from runs/init_2000
-        self.count += 1
-        run = self.root / "runs" / f"h_s3_np{ranks}_{self.count}"
-        self._run("liggghts/run_s3.sh", [ranks, total], run)
+        # run_s3.sh takes the cylinder mesh from runs/init_2000
+        run = self._run(2000, f"h_s3_np{ranks}", "liggghts/run_s3.sh", [ranks, total])
         loop_s, steps, nsph = self._loops(run)[-1]
         return {"ranks": ranks, "steps": steps, "spheres": nsph, "loop_s": loop_s,
                 "per_sphere_step_s": loop_s / (nsph * steps)}
@@ -278,19 +278,13 @@ class Yade(PeerDecks):
 
     def s2(self, n: int, threads: int, total: float) -> dict:
         """One S2 run (the shared packing; Yade's own elastic-plastic rolling spring, shared/spec/peers.md)."""
-        self._init(n)
-        self.count += 1
-        run = self.root / "runs" / f"y_s2_N{n}_j{threads}_{self.count}"
-        self._run("yade/run_s2.sh", [n, threads, total], run)
+        run = self._run(n, f"y_s2_N{n}_j{threads}", "yade/run_s2.sh", [n, threads, total])
         lg = self._log(run)
         return {"n": n, "threads": threads, "steps": lg["steps"], "loop_s": lg["loop_wall_s"],
                 "per_sphere_step_s": lg["loop_wall_s"] / (n * lg["steps"])}
 
     def s3(self, threads: int, total: float) -> dict:
-        self._init(2000)  # run_s3.sh takes the cylinder mesh from runs/init_2000
-        self.count += 1
-        run = self.root / "runs" / f"y_s3_j{threads}_{self.count}"
-        self._run("yade/run_s3.sh", [threads, total], run)
+        run = self._run(2000, f"y_s3_j{threads}", "yade/run_s3.sh", [threads, total])  # the mesh of init_2000
         lg = self._log(run)
         return {"threads": threads, "steps": lg["steps"], "spheres": lg["nspheres"], "loop_s": lg["loop_wall_s"],
                 "per_sphere_step_s": lg["loop_wall_s"] / (lg["nspheres"] * lg["steps"])}
