@@ -221,9 +221,9 @@ class Study:
         return doc
 
 
-def _repeats(path: Path, where: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 3:
-        raise _fail(path, f"{where} (simulation repeats) must be an integer >= 3, found {value!r}")
+def _integer(path: Path, where: str, value, least: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise _fail(path, f"{where} must be an integer >= {least}, found {value!r}")
     return value
 
 
@@ -310,9 +310,7 @@ def _measured(path: Path, where: str, data: Any) -> Measured:
         except InputError as exc:
             raise FileFormatError(f"{csv}: {exc}") from None
     if {"mean", "sd", "n"} <= set(data):
-        n = data["n"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
-            raise _fail(path, f"{where}.n must be an integer >= 2, found {n!r}")
+        n = _integer(path, f"{where}.n", data["n"], 2)
         scale = _number(path, f"{where}.scale", data.get("scale", 1.0), positive=True)
         mean = _number(path, f"{where}.mean", data["mean"]) * scale
         sd = _number(path, f"{where}.sd", data["sd"], positive=True) * scale
@@ -351,10 +349,8 @@ def read_study(path: str | os.PathLike) -> Study:
     if not isinstance(sim, dict):
         raise _fail(path, "[simulation] must be a table")
     _check_keys(path, "[simulation]", sim, _SIM)
-    repeats = _repeats(path, "simulation.repeats", sim.get("repeats", 16))
-    seed = sim.get("seed", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise _fail(path, f"simulation.seed must be an integer >= 0, found {seed!r}")
+    repeats = _integer(path, "simulation.repeats", sim.get("repeats", 16), 3)
+    seed = _integer(path, "simulation.seed", sim.get("seed", 1), 0)
     refit = sim.get("refit", list(DEFAULT_REFIT))
     if not isinstance(refit, list) or not all(isinstance(x, str) and x.count(".") == 1 for x in refit):
         raise _fail(path, "simulation.refit must be a list of 'pair.property' names, e.g. "
@@ -423,7 +419,7 @@ def read_study(path: str | os.PathLike) -> Study:
             raise _fail(path, f"{where}.statistic is {statistic!r}, expected mean or median")
         obs_repeats = o.get("repeats")
         if obs_repeats is not None:
-            obs_repeats = _repeats(path, f"{where}.repeats", obs_repeats)
+            obs_repeats = _integer(path, f"{where}.repeats (simulation repeats)", obs_repeats, 3)
         measured = _measured(path, f"{where}.data", o.get("data"))
         if statistic == "median" and measured.values is None:
             raise _fail(path, f"{where}: statistic = \"median\" needs the repeats (data.values or data.csv), not a "
