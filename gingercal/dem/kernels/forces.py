@@ -24,6 +24,7 @@ from gingercal.dem.kernels.contact_law import (
     rolling_torque,
     with_cohesion,
 )
+from gingercal.dem.kernels.neighbours import ROW_BLOCKS, row_block
 from gingercal.dem.kernels.rotation import quat_rotate_inv
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_reference
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
@@ -52,125 +53,126 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
     speed-dependent restitution (the pair's approach speed at first overlap in ``ht[p, 3]``), with
     reference speed ``vref`` (m/s); ``kappa`` != 1 the anisotropic friction.
     """
-    m = sx.shape[0]
-    for i in prange(m):
-        f0 = f1 = f2 = 0.0
-        t0 = t1 = t2 = 0.0
-        ed = ef = er = 0.0
-        ci = sclump[i]
-        for p in range(row_start[i], row_start[i + 1]):
-            j = pair_j[p]
-            dx = sx[j, 0] - sx[i, 0]
-            dy = sx[j, 1] - sx[i, 1]
-            dz = sx[j, 2] - sx[i, 2]
-            d2 = dx * dx + dy * dy + dz * dz
-            rsum = sr[i] + sr[j]
-            if d2 >= rsum * rsum:
-                # not touching: the contact (if any) ended, its history with it
-                ht[p, 0] = ht[p, 1] = ht[p, 2] = 0.0
+    # blocks of rows with equal work (row_block: a half list's rows are not)
+    for blk in prange(ROW_BLOCKS):
+        for i in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
+            f0 = f1 = f2 = 0.0
+            t0 = t1 = t2 = 0.0
+            ed = ef = er = 0.0
+            ci = sclump[i]
+            for p in range(row_start[i], row_start[i + 1]):
+                j = pair_j[p]
+                dx = sx[j, 0] - sx[i, 0]
+                dy = sx[j, 1] - sx[i, 1]
+                dz = sx[j, 2] - sx[i, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                rsum = sr[i] + sr[j]
+                if d2 >= rsum * rsum:
+                    # not touching: the contact (if any) ended, its history with it
+                    ht[p, 0] = ht[p, 1] = ht[p, 2] = 0.0
+                    if alpha > 0.0:
+                        ht[p, 3] = 0.0
+                    if rolling_hist:
+                        hr[p, 0] = hr[p, 1] = hr[p, 2] = 0.0
+                    pair_f[p, 0] = pair_f[p, 1] = pair_f[p, 2] = 0.0
+                    pair_tj[p, 0] = pair_tj[p, 1] = pair_tj[p, 2] = 0.0
+                    continue
+                d = math.sqrt(d2)
+                delta = rsum - d
+                nx = dx / d
+                ny = dy / d
+                nz = dz / d
+                cj = sclump[j]
+                ai = sr[i] - 0.5 * delta
+                aj = sr[j] - 0.5 * delta
+                c0 = sx[i, 0] + ai * nx
+                c1 = sx[i, 1] + ai * ny
+                c2 = sx[i, 2] + ai * nz
+                # lever arms from the clumps' centres of mass to the contact point
+                a0 = c0 - cpos[ci, 0]
+                a1 = c1 - cpos[ci, 1]
+                a2 = c2 - cpos[ci, 2]
+                b0 = c0 - cpos[cj, 0]
+                b1 = c1 - cpos[cj, 1]
+                b2 = c2 - cpos[cj, 2]
+                v0 = (cvel[ci, 0] + cw[ci, 1] * a2 - cw[ci, 2] * a1) - (cvel[cj, 0] + cw[cj, 1] * b2 - cw[cj, 2] * b1)
+                v1 = (cvel[ci, 1] + cw[ci, 2] * a0 - cw[ci, 0] * a2) - (cvel[cj, 1] + cw[cj, 2] * b0 - cw[cj, 0] * b2)
+                v2 = (cvel[ci, 2] + cw[ci, 0] * a1 - cw[ci, 1] * a0) - (cvel[cj, 2] + cw[cj, 0] * b1 - cw[cj, 1] * b0)
+                Rs = sr[i] * sr[j] / (sr[i] + sr[j])
+                ms = cmass[ci] * cmass[cj] / (cmass[ci] + cmass[cj])
+                mi = smat[i]
+                mj = smat[j]
+                Es = E_star[mi, mj]
+                b = beta[mi, mj]
                 if alpha > 0.0:
-                    ht[p, 3] = 0.0
-                if rolling_hist:
-                    hr[p, 0] = hr[p, 1] = hr[p, 2] = 0.0
-                pair_f[p, 0] = pair_f[p, 1] = pair_f[p, 2] = 0.0
-                pair_tj[p, 0] = pair_tj[p, 1] = pair_tj[p, 2] = 0.0
-                continue
-            d = math.sqrt(d2)
-            delta = rsum - d
-            nx = dx / d
-            ny = dy / d
-            nz = dz / d
-            cj = sclump[j]
-            ai = sr[i] - 0.5 * delta
-            aj = sr[j] - 0.5 * delta
-            c0 = sx[i, 0] + ai * nx
-            c1 = sx[i, 1] + ai * ny
-            c2 = sx[i, 2] + ai * nz
-            # lever arms from the clumps' centres of mass to the contact point
-            a0 = c0 - cpos[ci, 0]
-            a1 = c1 - cpos[ci, 1]
-            a2 = c2 - cpos[ci, 2]
-            b0 = c0 - cpos[cj, 0]
-            b1 = c1 - cpos[cj, 1]
-            b2 = c2 - cpos[cj, 2]
-            v0 = (cvel[ci, 0] + cw[ci, 1] * a2 - cw[ci, 2] * a1) - (cvel[cj, 0] + cw[cj, 1] * b2 - cw[cj, 2] * b1)
-            v1 = (cvel[ci, 1] + cw[ci, 2] * a0 - cw[ci, 0] * a2) - (cvel[cj, 1] + cw[cj, 2] * b0 - cw[cj, 0] * b2)
-            v2 = (cvel[ci, 2] + cw[ci, 0] * a1 - cw[ci, 1] * a0) - (cvel[cj, 2] + cw[cj, 0] * b1 - cw[cj, 1] * b0)
-            Rs = sr[i] * sr[j] / (sr[i] + sr[j])
-            ms = cmass[ci] * cmass[cj] / (cmass[ci] + cmass[cj])
-            mi = smat[i]
-            mj = smat[j]
-            Es = E_star[mi, mj]
-            b = beta[mi, mj]
-            if alpha > 0.0:
-                if ht[p, 3] == 0.0:
-                    # first step of overlap: record the normal approach speed (>= 1e-3 m/s, so never 0)
-                    ht[p, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
-                b = effective_beta(restitution[mi, mj], ht[p, 3], alpha, vref)
-            mu = mu_s[mi, mj]
-            if kappa != 1.0:
-                ai0, ai1, ai2 = long_axis(cquat, ci)
-                aj0, aj1, aj2 = long_axis(cquat, cj)
-                mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, ht[p, 0], ht[p, 1], ht[p, 2], kappa, ai0, ai1,
-                                        ai2, aj0, aj1, aj2, True)
-            fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
-                delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], b, mu, clip, dt,
-                ht[p, 0], ht[p, 1], ht[p, 2])
-            # linear cohesion toward j (docs/contact-law.md); its energy: kernels/energy.py
-            fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
-            ht[p, 0] = h0
-            ht[p, 1] = h1
-            ht[p, 2] = h2
-            ri0 = ri1 = ri2 = rj0 = rj1 = rj2 = 0.0
-            mur = mu_r[mi, mj]
-            if mur > 0.0:
-                armi = armj = 0.0
-                if model != CDT_LIGGGHTS:  # LIGGGHTS' variant uses the reduced radius, not the arms
-                    armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                    armj = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-                Sn = 0.0
-                Ir = 0.0
-                if model == EPSD:
-                    Ii = (cinertia[ci, 0] + cinertia[ci, 1] + cinertia[ci, 2]) / 3.0 + cmass[ci] * armi * armi
-                    Ij = (cinertia[cj, 0] + cinertia[cj, 1] + cinertia[cj, 2]) / 3.0 + cmass[cj] * armj * armj
-                    Sn = 2.0 * Es * math.sqrt(Rs * delta)
-                    Ir = Ii * Ij / (Ii + Ij)
-                k = p if rolling_hist else 0
-                ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
-                    model, mur, fne, nx, ny, nz, cw[ci, 0], cw[ci, 1], cw[ci, 2], cw[cj, 0], cw[cj, 1],
-                    cw[cj, 2], armi, armj, Rs, Sn, Ir, epsd_damping, dt, hr[k, 0], hr[k, 1], hr[k, 2])
-                if rolling_hist:
-                    hr[p, 0] = g0
-                    hr[p, 1] = g1
-                    hr[p, 2] = g2
-                er -= (ri0 * cw[ci, 0] + ri1 * cw[ci, 1] + ri2 * cw[ci, 2]
-                       + rj0 * cw[cj, 0] + rj1 * cw[cj, 1] + rj2 * cw[cj, 2]) * dt
-            ed += e_d
-            ef += e_f
-            f0 += fx
-            f1 += fy
-            f2 += fz
-            # torque on i about x_i: (ai n) × F;  on j about x_j: (-aj n) × (-F) = aj n × F
-            u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
-            t0 += u0 + ri0
-            t1 += u1 + ri1
-            t2 += u2 + ri2
-            pair_f[p, 0] = fx
-            pair_f[p, 1] = fy
-            pair_f[p, 2] = fz
-            u0, u1, u2 = lever_torque(aj, nx, ny, nz, fx, fy, fz)
-            pair_tj[p, 0] = u0 + rj0
-            pair_tj[p, 1] = u1 + rj1
-            pair_tj[p, 2] = u2 + rj2
-        sf[i, 0] = f0
-        sf[i, 1] = f1
-        sf[i, 2] = f2
-        st[i, 0] = t0
-        st[i, 1] = t1
-        st[i, 2] = t2
-        esph[i, 0] += ed
-        esph[i, 1] += ef
-        esph[i, 2] += er
+                    if ht[p, 3] == 0.0:
+                        # first step of overlap: record the normal approach speed (>= 1e-3 m/s, so never 0)
+                        ht[p, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
+                    b = effective_beta(restitution[mi, mj], ht[p, 3], alpha, vref)
+                mu = mu_s[mi, mj]
+                if kappa != 1.0:
+                    ai0, ai1, ai2 = long_axis(cquat, ci)
+                    aj0, aj1, aj2 = long_axis(cquat, cj)
+                    mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, ht[p, 0], ht[p, 1], ht[p, 2], kappa, ai0, ai1,
+                                            ai2, aj0, aj1, aj2, True)
+                fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
+                    delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], b, mu, clip, dt,
+                    ht[p, 0], ht[p, 1], ht[p, 2])
+                # linear cohesion toward j (docs/contact-law.md); its energy: kernels/energy.py
+                fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
+                ht[p, 0] = h0
+                ht[p, 1] = h1
+                ht[p, 2] = h2
+                ri0 = ri1 = ri2 = rj0 = rj1 = rj2 = 0.0
+                mur = mu_r[mi, mj]
+                if mur > 0.0:
+                    armi = armj = 0.0
+                    if model != CDT_LIGGGHTS:  # LIGGGHTS' variant uses the reduced radius, not the arms
+                        armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                        armj = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+                    Sn = 0.0
+                    Ir = 0.0
+                    if model == EPSD:
+                        Ii = (cinertia[ci, 0] + cinertia[ci, 1] + cinertia[ci, 2]) / 3.0 + cmass[ci] * armi * armi
+                        Ij = (cinertia[cj, 0] + cinertia[cj, 1] + cinertia[cj, 2]) / 3.0 + cmass[cj] * armj * armj
+                        Sn = 2.0 * Es * math.sqrt(Rs * delta)
+                        Ir = Ii * Ij / (Ii + Ij)
+                    k = p if rolling_hist else 0
+                    ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
+                        model, mur, fne, nx, ny, nz, cw[ci, 0], cw[ci, 1], cw[ci, 2], cw[cj, 0], cw[cj, 1],
+                        cw[cj, 2], armi, armj, Rs, Sn, Ir, epsd_damping, dt, hr[k, 0], hr[k, 1], hr[k, 2])
+                    if rolling_hist:
+                        hr[p, 0] = g0
+                        hr[p, 1] = g1
+                        hr[p, 2] = g2
+                    er -= (ri0 * cw[ci, 0] + ri1 * cw[ci, 1] + ri2 * cw[ci, 2]
+                           + rj0 * cw[cj, 0] + rj1 * cw[cj, 1] + rj2 * cw[cj, 2]) * dt
+                ed += e_d
+                ef += e_f
+                f0 += fx
+                f1 += fy
+                f2 += fz
+                # torque on i about x_i: (ai n) × F;  on j about x_j: (-aj n) × (-F) = aj n × F
+                u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
+                t0 += u0 + ri0
+                t1 += u1 + ri1
+                t2 += u2 + ri2
+                pair_f[p, 0] = fx
+                pair_f[p, 1] = fy
+                pair_f[p, 2] = fz
+                u0, u1, u2 = lever_torque(aj, nx, ny, nz, fx, fy, fz)
+                pair_tj[p, 0] = u0 + rj0
+                pair_tj[p, 1] = u1 + rj1
+                pair_tj[p, 2] = u2 + rj2
+            sf[i, 0] = f0
+            sf[i, 1] = f1
+            sf[i, 2] = f2
+            st[i, 0] = t0
+            st[i, 1] = t1
+            st[i, 2] = t2
+            esph[i, 0] += ed
+            esph[i, 1] += ef
+            esph[i, 2] += er
 
 
 @njit(**NJIT, inline="always")

@@ -164,6 +164,35 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                         k += 1
     return k
 
+#: Blocks of equal work that a parallel loop over the rows of a half list runs as its iterations; a
+#: thread gets a contiguous run of them, so any thread count up to ~16 gets a near-equal share.
+#: (numba.get_num_threads() in a kernel would be a dynamic global: no caching.)
+ROW_BLOCKS = 64
+
+
+@njit(**NJIT, inline="always")
+def row_block(row_start, b, nb):
+    """First row of block ``b`` of ``nb`` (``nb`` for b >= nb): contiguous blocks of rows of a CSR list that
+    hold about the same work, a row costing 1 plus its entries.
+
+    A half list stores pair (i, j) in row min(i, j), so with spheres in no spatial order row i
+    holds ~(1 - i/m) of its neighbours: split by rows, the first of two threads got 78 % of the
+    pairs of a settled S2 pile (benchmarks/peers.py); split by work, each gets half.
+    """
+    m = row_start.shape[0] - 1
+    if b >= nb:
+        return m
+    target = (b * (row_start[m] + m)) // nb
+    lo = 0
+    hi = m
+    while lo < hi:  # the first row i with row_start[i] + i >= target
+        mid = (lo + hi) // 2
+        if row_start[mid] + mid < target:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
 
 @njit(**NJIT)
 def _grid_shape(grid):
@@ -247,35 +276,35 @@ def carry_history(row_start, keys, old_start, old_keys, old_nrows, old_ht, old_h
 
     ``ht`` has 3 columns (tangential ξ, m) or 4 (and the approach speed at first overlap, m/s).
     """
-    m = row_start.shape[0] - 1
     wide = ht.shape[1] > 3
-    for i in prange(m):
-        for p in range(row_start[i], row_start[i + 1]):
-            q = -1
-            if i < old_nrows:
-                lo = old_start[i]
-                hi = old_start[i + 1]
-                q = _find(old_keys, lo, hi, keys[p])
-            if q >= 0:
-                ht[p, 0] = old_ht[q, 0]
-                ht[p, 1] = old_ht[q, 1]
-                ht[p, 2] = old_ht[q, 2]
-                if wide:
-                    ht[p, 3] = old_ht[q, 3]
-                if rolling_hist:
-                    hr[p, 0] = old_hr[q, 0]
-                    hr[p, 1] = old_hr[q, 1]
-                    hr[p, 2] = old_hr[q, 2]
-            else:
-                ht[p, 0] = 0.0
-                ht[p, 1] = 0.0
-                ht[p, 2] = 0.0
-                if wide:
-                    ht[p, 3] = 0.0
-                if rolling_hist:
-                    hr[p, 0] = 0.0
-                    hr[p, 1] = 0.0
-                    hr[p, 2] = 0.0
+    for blk in prange(ROW_BLOCKS):  # blocks of equal work (row_block)
+        for i in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
+            for p in range(row_start[i], row_start[i + 1]):
+                q = -1
+                if i < old_nrows:
+                    lo = old_start[i]
+                    hi = old_start[i + 1]
+                    q = _find(old_keys, lo, hi, keys[p])
+                if q >= 0:
+                    ht[p, 0] = old_ht[q, 0]
+                    ht[p, 1] = old_ht[q, 1]
+                    ht[p, 2] = old_ht[q, 2]
+                    if wide:
+                        ht[p, 3] = old_ht[q, 3]
+                    if rolling_hist:
+                        hr[p, 0] = old_hr[q, 0]
+                        hr[p, 1] = old_hr[q, 1]
+                        hr[p, 2] = old_hr[q, 2]
+                else:
+                    ht[p, 0] = 0.0
+                    ht[p, 1] = 0.0
+                    ht[p, 2] = 0.0
+                    if wide:
+                        ht[p, 3] = 0.0
+                    if rolling_hist:
+                        hr[p, 0] = 0.0
+                        hr[p, 1] = 0.0
+                        hr[p, 2] = 0.0
 
 
 @njit(**NJIT)
