@@ -24,3 +24,15 @@ NJIT: dict = {"cache": CACHE, "fastmath": FASTMATH, "nogil": True, "error_model"
 
 #: Keyword arguments for parallel kernels: ``@njit(**NJIT_PARALLEL)``.
 NJIT_PARALLEL: dict = {"cache": CACHE, "fastmath": FASTMATH, "nogil": True, "error_model": "numpy", "parallel": True}
+
+# The threading layer of the parallel kernels: OpenMP before TBB (Numba's own order is TBB first).
+# Measured on the 2-core machine (settled S2 pile, N = 2000, kernels timed one by one, 2026-12-17):
+# under OpenMP the pair kernel ran 1.4x and the integrator 1.5x faster on two threads than serial,
+# under TBB 0.84x and 1.0x, slower than one thread.  Set NUMBA_THREADING_LAYER or
+# NUMBA_THREADING_LAYER_PRIORITY to choose otherwise; the environment variable is set too, as
+# Numba re-reads its configuration from the environment.
+if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+    os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp tbb workqueue"
+    from numba.core import config as _config
+
+    _config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
