@@ -22,8 +22,10 @@ ROLLING_MODELS = ("cdt", "cdt_liggghts", "epsd")
 TIME_STEP_WARN_FRACTION = 0.3
 #: Time-step fraction of the Rayleigh step above which the engine refuses to run.
 TIME_STEP_REFUSE_FRACTION = 0.5
-#: With ``parallel`` unset, the parallel kernels run from this many spheres up.
-PARALLEL_MIN_SPHERES = 4000
+#: With ``parallel`` unset, the parallel kernels run from this many spheres up (benchmarks/dem.py on
+#: 2 cores: 2 threads 1.9x faster than serial for 1000 spheres, 1.3x for 25 clumps of 40; 0.4-0.8x for
+#: 2-7 clumps, where each thread waits for one heavy clump).
+PARALLEL_MIN_SPHERES = 1000
 #: The Hertz contact at the largest expected impact speed must span at least this many steps.
 MIN_STEPS_PER_CONTACT = 20
 
@@ -68,7 +70,7 @@ class EngineSettings:
         Steps between NaN / runaway checks inside the compiled loop.
     parallel : bool or None
         Run the parallel kernels (True), the serial ones (False), or choose by size (None: parallel
-        from 4000 spheres up, when Numba has more than one thread). Both give identical results.
+        from 1000 spheres up, when Numba has more than one thread). Both give identical results.
     restitution_speed_exponent : float
         α >= 0. With α > 0 every contact uses, for its whole duration, the restitution
         e_eff = clip(e (max(v0, 1e-3 m/s)/v_ref)^{-α}, 0.01, 0.99), v0 its normal approach speed at

@@ -18,6 +18,7 @@ import math
 import multiprocessing
 import os
 import socket
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -201,6 +202,14 @@ class _SerialExecutor(_Executor):
         return list(futures)
 
 
+def _share_cores(threads: int) -> None:
+    # a pool worker's Numba thread count, set before Numba starts its threads
+    if "numba" in sys.modules:
+        sys.modules["numba"].set_num_threads(min(threads, sys.modules["numba"].config.NUMBA_NUM_THREADS))
+    else:
+        os.environ["NUMBA_NUM_THREADS"] = str(threads)
+
+
 class _PoolExecutor(_Executor):
     lost_errors = (BrokenProcessPool,)
 
@@ -209,8 +218,11 @@ class _PoolExecutor(_Executor):
         self._pool = self._new()
 
     def _new(self):
-        # spawn: no fork of a process holding Numba/BLAS threads
-        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        # spawn: no fork of a process holding Numba/BLAS threads; each worker gets its share of the cores
+        # for its parallel kernels (two workers each with two threads on two cores ran 4-7x slower)
+        threads = max(1, (os.cpu_count() or 1) // self.workers)
+        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                      initializer=_share_cores, initargs=(threads,))
 
     def submit(self, fn, *args):
         return self._pool.submit(fn, *args)
