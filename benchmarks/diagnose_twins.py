@@ -71,8 +71,8 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
            "verdict": doc["verdict"]["kind"], "p_gap": doc["gap_test"]["p"], "p_lrt": doc["gap_test"]["p_lrt"],
            "p_fit": doc["gap_test"]["p_fit"], "lrt_best": doc["gap_test"]["best"], "top": ranks[0] if ranks else None, "rank": None,
            "estimate": None, "ci95": None, "inside": None, "reduction_pred": None, "reduction_sim": None, "reduction_over_refit": None,
-           "reduction_systematic": None, "reduction_systematic_lower95": None,
-           "p_best": None, "twin_s": t1 - t0, "diagnose_s": t2 - t1,
+           "reduction_systematic": None, "reduction_systematic_lower95": None, "reduction_located": None,
+           "located": None, "p_best": None, "twin_s": t1 - t0, "diagnose_s": t2 - t1,
            "simulations": doc["cost"]["simulations_run"], "reused": doc["cost"]["simulations_reused"]}
     if name in ranks:
         r = doc["ranking"][ranks.index(name)]
@@ -85,6 +85,8 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
         row["reduction_over_refit"] = r.get("holdout_gap_reduction_over_refit")
         row["reduction_systematic"] = r.get("holdout_gap_reduction_systematic")
         row["reduction_systematic_lower95"] = r.get("holdout_gap_reduction_systematic_lower95")
+        row["reduction_located"] = r.get("holdout_gap_reduction_located")
+        row["located"] = r.get("holdout_gap_located")
     return row
 
 
@@ -126,7 +128,7 @@ def main() -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
     cols = ["case", "strength", "max_z_measured", "p_gap", "verdict", "top", "rank", "estimate", "ci95", "inside",
-            "reduction_pred", "reduction_sim", "reduction_systematic", "reduction_systematic_lower95", "reduction_over_refit", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
+            "reduction_pred", "reduction_sim", "reduction_systematic", "reduction_systematic_lower95", "reduction_located", "located", "reduction_over_refit", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
     print()
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))

@@ -313,6 +313,24 @@ def test_systematic_reduction_takes_the_noise_out_of_both_gaps():
     assert _systematic_lower(before, before, hold) < 0  # nothing explained: the bound is below zero
 
 
+
+def test_located_reduction_counts_the_gap_where_it_is_and_what_the_candidate_breaks():
+    from gingercal.diagnose.run import _located, _reduction
+
+    hold = np.array([True, True, True, True, False])
+    before = np.array([4.3, 0.5, -1.5, -0.1, 50.0])  # one held-out mean off (Bonferroni bound for 4: 2.50)
+    after = np.array([0.3, 0.0, -0.5, 2.1, 0.0])
+    where = _located(after, before, hold)
+    assert where.tolist() == [True, False, False, False, False]  # 2.1 is within the noise of four means
+    assert _reduction(after, before, where) == pytest.approx(1 - 0.3 / 4.3)
+    assert _reduction(after, before, hold) == pytest.approx(1 - ((0.09 + 0.25 + 4.41) / (18.49 + 0.25 + 2.25 + 0.01)) ** 0.5)
+    broke = np.array([0.3, 0.0, -0.5, 3.0, 0.0])  # the candidate pushes the fourth mean out of the noise
+    where = _located(broke, before, hold)
+    assert where.tolist() == [True, False, False, True, False]
+    assert _reduction(broke, before, where) == pytest.approx(1 - ((0.09 + 9.0) / (18.49 + 0.01)) ** 0.5)
+    assert not _located(after, np.array([1.0, 1.0, -2.0, 0.5, 9.0]), hold).any()  # nothing located: NaN
+    assert np.isnan(_reduction(after, before, _located(after, np.array([1.0, 1.0, -2.0, 0.5, 9.0]), hold)))
+
 @pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")
 def test_null_twin_reports_no_significant_gap(tmp_path, shared):

@@ -22,6 +22,14 @@ def _pc(x: Any) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{_f(100 * x, 3)} %"
 
 
+def _located(r: dict) -> str:
+    # the held-out reduction where the gap is located, and where that is
+    where = r.get("holdout_gap_located") or []
+    if not where:
+        return "no held-out gap located"
+    return f"{_pc(r.get('holdout_gap_reduction_located', math.nan))} ({', '.join(where)})"
+
+
 def gap_chart(diag, path: Path) -> Path:
     """Standardised gap per statistic for the baseline and the leading candidates; the ranking with 90 % intervals."""
     import io
@@ -168,17 +176,20 @@ def markdown(diag, study) -> str:
           "parameter; 90 % parametric-bootstrap interval).", "",
           "Δχ² = the candidate's likelihood ratio on the means (gap test); fit p = its goodness of fit on the means; "
           "held-out gap reduction over the held-out means, simulated at the fitted point where verified; "
-          "systematic = of the part of the gap beyond the noise (Σz² − n), with its one-sided 95 % lower bound.", "",
+          "systematic = of the part of the gap beyond the noise (Σz² − n), with its one-sided 95 % lower bound; "
+          "where located = over the held-out means with |z| beyond the Bonferroni 95 % bound before or after "
+          "(a mean the candidate pushes out of the noise counts against it), with those means.", "",
           "| rank | effect | parameter | estimate (95 % CI) | score (90 % CI) | P(best) | Δχ² | fit p | held-out gap reduction "
-          "| systematic |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          "| systematic | where located |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, r in enumerate(doc["ranking"], start=1):
         L.append(f"| {k} | {r['effect']} | {r['parameter']} | {_f(r['estimate'])} ({_f(r['ci95'][0])}, "
                  f"{_f(r['ci95'][1])}){' at bound' if r['ci_at_bound'] else ''} | {_f(r['score'], 3)} "
                  f"({_f(r['score_ci90'][0], 3)}, {_f(r['score_ci90'][1], 3)}) | {_f(r['p_best'], 2)} | "
                  f"{_f(r['delta_chi2_means'], 3)} | {_f(r['p_fit'], 2)} | {_pc(r['holdout_gap_reduction'])} | "
                  f"{_pc(r.get('holdout_gap_reduction_systematic', math.nan))} "
-                 f"(≥ {_pc(r.get('holdout_gap_reduction_systematic_lower95', math.nan))}) |")
+                 f"(≥ {_pc(r.get('holdout_gap_reduction_systematic_lower95', math.nan))}) | "
+                 f"{_located(r)} |")
     if doc["unavailable_effects"]:
         L += [""] + [f"- not examined: {e}: {why}" for e, why in doc["unavailable_effects"].items()]
     if doc["plan"]["dropped"]:

@@ -439,6 +439,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         z_e = verified[e]["z_after"] if e in verified else f.z
         red_s = _reduction(z_e, z_cal, hold_m, True)
         red_s_lo = _systematic_lower(z_e, z_cal, hold_m)
+        where = _located(z_e, z_cal, hold_m)
         eff = LIBRARY[e]
         ranking.append({
             "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
@@ -451,6 +452,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "holdout_gap_reduction": red_sim if math.isfinite(red_sim) else red,
             "holdout_gap_reduction_predicted": red, "holdout_gap_reduction_simulated": red_sim,
             "holdout_gap_reduction_systematic": red_s, "holdout_gap_reduction_systematic_lower95": red_s_lo,
+            "holdout_gap_reduction_located": _reduction(z_e, z_cal, where),
+            "holdout_gap_located": [d.label for d, w in zip(defs, where) if w],
             "holdout_gap_reduction_over_refit": red_r_sim if math.isfinite(red_r_sim) else red_r,
             "refined_by_simulation": e in lead, **effect_info[e]})
     verdict = _verdict(significant, gt, ranking, options.alpha, bool(hold_m.any()))
@@ -478,6 +481,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
                              "holdout_gap_reduction": _simulated_reduction(v, {"z_after": z_cal}, hold_m),
                              "holdout_gap_reduction_systematic": _reduction(v["z_after"], z_cal, hold_m, True),
                              "holdout_gap_reduction_systematic_lower95": _systematic_lower(v["z_after"], z_cal, hold_m),
+                             "holdout_gap_reduction_located": _reduction(v["z_after"], z_cal,
+                                                                         _located(v["z_after"], z_cal, hold_m)),
                              "holdout_gap_reduction_over_refit": _simulated_reduction(v, verified.get("baseline_refit"),
                                                                                       hold_m),
                              "after": _after_rows(defs, y, v)} for e, v in verified.items()},
@@ -566,6 +571,24 @@ def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, systematic: 
     if systematic:
         return 1.0 - math.sqrt(max(a - n, 0.0) / (b - n)) if b > n else math.nan
     return 1.0 - math.sqrt(a / b) if b > 0 else math.nan
+
+
+def _located(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, level: float = 0.05) -> np.ndarray:
+    """The statistics of ``mask`` where a gap is located: |z| beyond the two-sided ``level`` bound,
+    Bonferroni over the statistics of ``mask`` (2.50 for four), before (``z_base``) or after (``z``).
+
+    :func:`_reduction` over them is the held-out gap's reduction where the gap budget puts it: the
+    plain ratio over every held-out statistic also counts those at noise level, which no model can
+    shrink.  A statistic that the candidate pushes out of the noise counts too, against it.
+    """
+    from scipy import stats
+
+    n = int(np.sum(mask & np.isfinite(z_base)))
+    if n == 0:
+        return np.zeros_like(mask)
+    zc = stats.norm.isf(level / (2 * n))
+    with np.errstate(invalid="ignore"):
+        return mask & ((np.abs(z_base) > zc) | (np.abs(z) > zc))
 
 
 def _held_sums(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray) -> tuple[float, float, float]:
