@@ -327,7 +327,7 @@ def main(argv=None) -> int:
     ap.add_argument("--peer-np", type=int, nargs="+", default=[1, 2], help="LIGGGHTS rank counts (mpirun above 1)")
     ap.add_argument("--s3-total", type=float, default=0.5, help="S3 simulated time, s")
     ap.add_argument("--parallel", choices=["auto", "on", "off"], default="auto",
-                    help="gingercal's kernels: by size (auto: parallel from 4000 spheres), always or never parallel")
+                    help="gingercal's kernels: by size (auto: parallel from 1000 spheres), always or never parallel")
     ap.add_argument("--no-yade", action="store_true", help="do not run Yade even when it is installed")
     ap.add_argument("--yade-threads", type=int, nargs="+", default=[2], help="Yade -j values (the bar: -j2)")
     ap.add_argument("--yade-max-n", type=int, default=2000,
