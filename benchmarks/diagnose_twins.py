@@ -9,7 +9,7 @@ verdict, where the withheld effect ranked, its strength estimate and 95 % CI, an
 (simulated at the fitted point; also of its systematic part, beyond the noise: docs/diagnose.md).
 
     .venv/bin/python benchmarks/diagnose_twins.py --out results/twins [--cases speed_restitution,none:0,...]
-        [--levels 4] [--verify 3] [--repeats 8] [--workers 2]
+        [--levels 4] [--verify 3] [--repeats 8] [--workers 2] [--bench-repeats 30]
 
 A case is EFFECT (at its strength below, twin seed 11), EFFECT=STRENGTH, none:SEED or EFFECT:SEED.
 
@@ -53,14 +53,15 @@ DEFAULT_CASES = [*STRENGTHS, "population=0.3", "cohesion=10000", "none:0", "none
                  "rolling_convention"]
 
 
-def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOptions, workers) -> dict:
+def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOptions, workers,
+             bench_repeats: int = 30) -> dict:
     spec, _, seed = case.partition(":")
     seed = int(seed or 11)
     name, _, value = spec.partition("=")
     strength = float(value) if value else STRENGTHS.get(name)
     folder = out / case.replace(":", "_seed").replace("=", "_")
     t0 = time.perf_counter()
-    tw = make_twin(template, folder, name, strength, seed=seed, cache=cache, workers=workers)
+    tw = make_twin(template, folder, name, strength, seed=seed, repeats=bench_repeats, cache=cache, workers=workers)
     t1 = time.perf_counter()
     d = diagnose(tw["study"], folder / "diagnosis", opts, cache=cache, workers=workers)
     t2 = time.perf_counter()
@@ -111,6 +112,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=None,
                     help="the template's simulation.repeats (observations with repeats of their own keep them)")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--bench-repeats", type=int, default=30,
+                    help="repeats of every twin bench test (the lab's 30; more: a sharper bench, a smaller measured SE)")
     a = ap.parse_args()
     cache = a.out / "cache"
     opts = DiagnoseOptions(levels=a.levels, bootstrap=a.bootstrap, verify=a.verify, extra_tests=False)
@@ -124,7 +127,7 @@ def main() -> None:
         template = write_study(a.out / "template.toml", dataclasses.replace(t, repeats=a.repeats))
     rows = []
     for case in a.cases.split(","):
-        row = run_case(case.strip(), a.out, cache, template, opts, a.workers)
+        row = run_case(case.strip(), a.out, cache, template, opts, a.workers, a.bench_repeats)
         rows.append(row)
         print(json.dumps(row), flush=True)
     cols = ["case", "strength", "max_z_measured", "p_gap", "verdict", "top", "rank", "estimate", "ci95", "inside",
