@@ -270,3 +270,21 @@ def test_quaternion_rotation_matches_matrix():
         v = rng.normal(size=3)
         assert np.allclose(rotation.quat_rotate(*q, *v), quat_mat(q) @ v, atol=1e-14)
         assert np.allclose(rotation.quat_rotate_inv(*q, *v), quat_mat(q).T @ v, atol=1e-14)
+
+
+def test_row_blocks_cover_every_row_once_with_equal_work():
+    from gingercal.dem.kernels.neighbours import ROW_BLOCKS, row_block
+
+    rng = np.random.default_rng(3)
+    m = 2000
+    counts = rng.poisson(8.0 * (1.0 - np.arange(m) / m))  # a half list: the first rows hold most pairs
+    counts[100:140] = 0
+    row_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    edges = [row_block(row_start, b, ROW_BLOCKS) for b in range(ROW_BLOCKS + 1)]
+    assert edges[0] == 0 and edges[-1] == m and all(a <= b for a, b in zip(edges, edges[1:]))
+    work = np.array([row_start[b] - row_start[a] + (b - a) for a, b in zip(edges, edges[1:])])
+    per_block = (row_start[-1] + m) / ROW_BLOCKS
+    assert np.all(np.abs(work - per_block) <= counts.max() + 1)  # equal up to one row
+    first_half = work[:ROW_BLOCKS // 2].sum() / work.sum()
+    assert abs(first_half - 0.5) < 0.01  # split by rows instead it would be ~0.75
+    assert row_block(np.zeros(1, dtype=np.int64), 0, ROW_BLOCKS) == 0  # no rows

@@ -164,6 +164,7 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                         k += 1
     return k
 
+
 #: Blocks of equal work that a parallel loop over the rows of a half list runs as its iterations; a
 #: thread gets a contiguous run of them, so any thread count up to ~16 gets a near-equal share.
 #: (numba.get_num_threads() in a kernel would be a dynamic global: no caching.)
@@ -172,8 +173,8 @@ ROW_BLOCKS = 64
 
 @njit(**NJIT, inline="always")
 def row_block(row_start, b, nb):
-    """First row of block ``b`` of ``nb`` (``nb`` for b >= nb): contiguous blocks of rows of a CSR list that
-    hold about the same work, a row costing 1 plus its entries.
+    """First row of block ``b`` of ``nb`` (the row count for b >= nb): contiguous blocks of rows of a CSR
+    list that hold about the same work, a row costing 1 plus its entries.
 
     A half list stores pair (i, j) in row min(i, j), so with spheres in no spatial order row i
     holds ~(1 - i/m) of its neighbours: split by rows, the first of two threads got 78 % of the
