@@ -436,10 +436,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         red_r = _reduction(f.z, base_fit.z, hold_m)
         red_r_sim = (_simulated_reduction(verified[e], verified.get("baseline_refit"), hold_m) if e in verified
                      else math.nan)
-        z_e = verified[e]["z_after"] if e in verified else f.z
-        red_s = _reduction(z_e, z_cal, hold_m, True)
-        red_s_lo = _systematic_lower(z_e, z_cal, hold_m)
-        where = _located(z_e, z_cal, hold_m)
+        past_noise, where = _past_noise(verified[e]["z_after"] if e in verified else f.z, z_cal, hold_m)
         eff = LIBRARY[e]
         ranking.append({
             "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
@@ -451,9 +448,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "delta_chi2_means": gt.delta[e], "p_lrt": min(1.0, len(gt.delta) * A.chi2_p(gt.delta[e], 1)),
             "holdout_gap_reduction": red_sim if math.isfinite(red_sim) else red,
             "holdout_gap_reduction_predicted": red, "holdout_gap_reduction_simulated": red_sim,
-            "holdout_gap_reduction_systematic": red_s, "holdout_gap_reduction_systematic_lower95": red_s_lo,
-            "holdout_gap_reduction_located": _reduction(z_e, z_cal, where),
-            "holdout_gap_located": [d.label for d, w in zip(defs, where) if w],
+            **past_noise, "holdout_gap_located": [d.label for d, w in zip(defs, where) if w],
             "holdout_gap_reduction_over_refit": red_r_sim if math.isfinite(red_r_sim) else red_r,
             "refined_by_simulation": e in lead, **effect_info[e]})
     verdict = _verdict(significant, gt, ranking, options.alpha, bool(hold_m.any()))
@@ -479,10 +474,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "ranking": ranking,
         "verification": {e: {"point": v["point"], "surrogate_error_max_abs_z": float(np.nanmax(np.abs(v["surrogate_z"]))),
                              "holdout_gap_reduction": _simulated_reduction(v, {"z_after": z_cal}, hold_m),
-                             "holdout_gap_reduction_systematic": _reduction(v["z_after"], z_cal, hold_m, True),
-                             "holdout_gap_reduction_systematic_lower95": _systematic_lower(v["z_after"], z_cal, hold_m),
-                             "holdout_gap_reduction_located": _reduction(v["z_after"], z_cal,
-                                                                         _located(v["z_after"], z_cal, hold_m)),
+                             **_past_noise(v["z_after"], z_cal, hold_m)[0],
                              "holdout_gap_reduction_over_refit": _simulated_reduction(v, verified.get("baseline_refit"),
                                                                                       hold_m),
                              "after": _after_rows(defs, y, v)} for e, v in verified.items()},
@@ -571,6 +563,15 @@ def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, systematic: 
     if systematic:
         return 1.0 - math.sqrt(max(a - n, 0.0) / (b - n)) if b > n else math.nan
     return 1.0 - math.sqrt(a / b) if b > 0 else math.nan
+
+
+def _past_noise(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray) -> tuple[dict, np.ndarray]:
+    """The held-out reductions that look past the noise, of ``z`` against ``z_base`` over ``mask``: of the
+    systematic part (with its one-sided 95 % lower bound) and where the gap is located; and that location."""
+    where = _located(z, z_base, mask)
+    return ({"holdout_gap_reduction_systematic": _reduction(z, z_base, mask, True),
+             "holdout_gap_reduction_systematic_lower95": _systematic_lower(z, z_base, mask),
+             "holdout_gap_reduction_located": _reduction(z, z_base, where)}, where)
 
 
 def _located(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, level: float = 0.05) -> np.ndarray:
