@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
-from gingercal.dem.settings import EngineSettings, load_settings
+import gingercal.dem.simulation as simulation_module
+from gingercal.dem.output import Trajectory, load_trajectory
+from gingercal.dem.settings import SORT_MIN_SPHERES, EngineSettings, load_settings
 from gingercal.dem.simulation import Simulation
 from gingercal.dem.state import ClumpTemplate, assemble, spheres
 from gingercal.dem.walls import BoundedPlane, Cylinder, Motion, Plane, TriangleMesh
@@ -104,6 +106,61 @@ def test_results_do_not_depend_on_clump_order():
     assert a.contact_count() > 0
     assert np.allclose(a.a["cpos"], b.a["cpos"][inv], rtol=0, atol=1e-13)
     assert np.allclose(a.a["cvel"], b.a["cvel"][inv], rtol=0, atol=1e-10)
+
+
+def test_state_take_reorders_clumps_with_their_spheres():
+    state = random_clumps(6, n=30)
+    perm = np.random.default_rng(2).permutation(state.n_clumps)
+    t = state.take(perm)
+    assert np.array_equal(t.pos, state.pos[perm])
+    x, y = state.sphere_positions(), t.sphere_positions()
+    for k, c in enumerate(perm):
+        a, b = state.clump_start[c], state.clump_start[c + 1]
+        assert np.array_equal(y[t.clump_start[k]:t.clump_start[k + 1]], x[a:b])
+        assert np.array_equal(t.sphere_radius[t.clump_start[k]:t.clump_start[k + 1]], state.sphere_radius[a:b])
+    assert np.array_equal(t.take(np.argsort(perm)).sphere_offset, state.sphere_offset)
+    with pytest.raises(InputError, match="clump indices"):
+        state.take([state.n_clumps])
+
+
+def _index_spread(sim):
+    rs = sim.a["row_start"]
+    rows = np.repeat(np.arange(rs.shape[0] - 1), np.diff(rs))
+    return float(np.median(np.abs(sim.a["pair_j"][: rs[-1]] - rows)))
+
+
+def test_large_systems_step_in_spatial_order_and_report_in_input_order(tmp_path, monkeypatch):
+    state = random_clumps(5, n=640)
+    shuffled = state.take(np.random.default_rng(1).permutation(state.n_clumps))
+    assert shuffled.n_spheres >= SORT_MIN_SPHERES
+    s = EngineSettings(gravity=(0.0, 0.0, -9.81), parallel=False)
+    sim = run(shuffled, s, 300)
+    n = shuffled.n_clumps
+    assert np.array_equal(np.sort(sim.order), np.arange(n)) and not np.array_equal(sim.order, np.arange(n))
+    st = sim.state()
+    traj = Trajectory()
+    traj.record(sim)
+    traj.save(tmp_path / "t.npz", sim)
+    ck = sim.save_checkpoint(tmp_path / "ck.npz")
+    monkeypatch.setattr(simulation_module, "SORT_MIN_SPHERES", 10 ** 9)
+    ref = run(shuffled, s, 300)  # the same system stepped in the input order
+    assert np.array_equal(ref.order, np.arange(n)) and ref.input_index() is None
+    assert ref.contact_count() > 100
+    # neighbours in space are near in index (the point of the order)
+    assert _index_spread(sim) < 0.2 * _index_spread(ref)
+    # the same physics, to round-off (summation order differs), reported in the input order
+    assert np.allclose(st.pos, ref.a["cpos"], rtol=0, atol=1e-12)
+    assert np.allclose(st.vel, ref.a["cvel"], rtol=0, atol=1e-9)
+    assert np.allclose(st.sphere_positions(), ref.sphere_positions(), rtol=0, atol=1e-12)
+    t = load_trajectory(tmp_path / "t.npz")
+    assert np.allclose(t["position"][0], ref.a["cpos"], atol=1e-6)
+    assert np.array_equal(t["clump_start"], shuffled.clump_start)
+    assert np.array_equal(t["sphere_radius"], shuffled.sphere_radius)
+    again = Simulation.load_checkpoint(ck)
+    assert np.array_equal(again.order, sim.order)
+    again.run(50)
+    sim.run(50)
+    assert np.array_equal(again.a["cpos"], sim.a["cpos"])
 
 
 def _rebound(walls, x0, v0, steps=4000):

@@ -53,7 +53,8 @@ def write_spheres_vtk(path: str | os.PathLike, sim) -> Path:
     buf.write(_be(np.column_stack([np.ones(m), np.arange(m)]), ">i4") + b"\n")
     buf.write(f"POINT_DATA {m}\nSCALARS radius double 1\nLOOKUP_TABLE default\n".encode())
     buf.write(_be(a["sr"], ">f8") + b"\n")
-    buf.write(b"SCALARS clump_id int 1\nLOOKUP_TABLE default\n" + _be(c, ">i4") + b"\n")
+    # clump ids of the input state (the engine may number its clumps in spatial order: Simulation.order)
+    buf.write(b"SCALARS clump_id int 1\nLOOKUP_TABLE default\n" + _be(sim.order[c], ">i4") + b"\n")
     buf.write(b"SCALARS material int 1\nLOOKUP_TABLE default\n" + _be(a["smat"], ">i4") + b"\n")
     buf.write(b"VECTORS velocity double\n" + _be(v, ">f8") + b"\n")
     return atomic_write_bytes(path, buf.getvalue())
@@ -93,9 +94,12 @@ class Trajectory:
         self.quat: list[np.ndarray] = []
 
     def record(self, sim) -> None:
+        # in the input state's clump order (the engine's may differ: Simulation.order)
+        inv = sim.input_index()
+        pos, quat = sim.a["cpos"], sim.a["cquat"]
         self.times.append(sim.time)
-        self.pos.append(sim.a["cpos"].astype(np.float32))
-        self.quat.append(sim.a["cquat"].astype(np.float32))
+        self.pos.append((pos if inv is None else pos[inv]).astype(np.float32))
+        self.quat.append((quat if inv is None else quat[inv]).astype(np.float32))
 
     def save(self, path: str | os.PathLike, sim, parameters: dict | None = None) -> Path:
         """Write the NPZ (``time``, ``position``, ``quaternion``, ``clump_start``, ``sphere_offset``,
@@ -105,11 +109,12 @@ class Trajectory:
                 "provenance": provenance("dem trajectory", parameters={**sim.settings.to_dict(), **(parameters or {})})}
         buf = io.BytesIO()
         n = sim.a["cpos"].shape[0]
+        st = sim.state()  # the spheres of each clump in the input order, as the recorded poses
         np.savez_compressed(
             buf, meta=np.array(json.dumps(meta)), time=np.array(self.times, dtype=np.float64),
             position=np.array(self.pos, dtype=np.float32).reshape(-1, n, 3),
             quaternion=np.array(self.quat, dtype=np.float32).reshape(-1, n, 4),
-            clump_start=sim.a["clump_start"], sphere_offset=sim.a["soffset"], sphere_radius=sim.a["sr"])
+            clump_start=st.clump_start, sphere_offset=st.sphere_offset, sphere_radius=st.sphere_radius)
         return atomic_write_bytes(path, buf.getvalue())
 
 

@@ -26,6 +26,11 @@ TIME_STEP_REFUSE_FRACTION = 0.5
 #: 2 cores: 2 threads 1.9x faster than serial for 1000 spheres, 1.3x for 25 clumps of 40; 0.4-0.8x for
 #: 2-7 clumps, where each thread waits for one heavy clump).
 PARALLEL_MIN_SPHERES = 1000
+#: From this many spheres the engine numbers the clumps in spatial order at set-up (Simulation.order):
+#: neighbours in space are near in index, so each thread of the parallel kernels reads mostly the
+#: data it wrote itself.  A settling S2 pile (N = 2000, two threads, both orders in one process):
+#: 680-800 µs a step in the input order, 380-460 µs in spatial order (docs/engine.md).
+SORT_MIN_SPHERES = 1000
 #: The Hertz contact at the largest expected impact speed must span at least this many steps.
 MIN_STEPS_PER_CONTACT = 20
 

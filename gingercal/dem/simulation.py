@@ -17,6 +17,7 @@ from gingercal.dem.kernels.wall_geometry import SPHERE
 from gingercal.dem.settings import (
     MIN_STEPS_PER_CONTACT,
     PARALLEL_MIN_SPHERES,
+    SORT_MIN_SPHERES,
     TIME_STEP_REFUSE_FRACTION,
     TIME_STEP_WARN_FRACTION,
     EngineSettings,
@@ -70,6 +71,15 @@ class Simulation:
     rayleigh_dt : float, s          of the smallest sphere
     warnings : list of str          time-step and contact-time warnings (also logged)
     step : int                      steps done
+    order : (n,) int64              input clump index of each engine clump (see below)
+
+    From :data:`~gingercal.dem.settings.SORT_MIN_SPHERES` spheres up the engine numbers the clumps in
+    spatial order at set-up (clumps near in space near in index: the parallel kernels' threads then
+    read mostly their own data).  ``a`` and the per-clump and per-sphere observables
+    (:meth:`sphere_positions`, :meth:`omega_world`, :meth:`set_velocities`) use the engine's order;
+    ``order[k]`` is the index in the input state of engine clump k, :meth:`state` and the trajectory
+    and VTK output (``gingercal.dem.output``) are in the input order.  Below that size the order is
+    the input's.
     """
 
     def __init__(self, state: State, materials: MaterialTable, walls: list | None = None,
@@ -104,7 +114,14 @@ class Simulation:
         self.step = 0
         self.time0 = 0.0
         self.rebuilds = 0
+        order = np.arange(state.n_clumps, dtype=np.int64)
+        if state.n_spheres >= SORT_MIN_SPHERES and state.n_clumps > 1:
+            # cells of the neighbour cut-off of the largest clump (its bounding sphere)
+            reach = np.linalg.norm(state.sphere_offset, axis=1) + state.sphere_radius
+            order = state.spatial_order(2.0 * float(np.max(reach)) + self.skin)
+            state = state.take(order)
         self.a = self._allocate(state, w)
+        self.a["order"] = order
         self._info = np.zeros(8, dtype=np.int64)
         self._info[6] = 1
         self._call(0)
@@ -367,13 +384,29 @@ class Simulation:
 
     # -- observables -----------------------------------------------------------------------
 
+    @property
+    def order(self) -> np.ndarray:
+        """(n,) int64: the input-state index of each engine clump (the identity below SORT_MIN_SPHERES)."""
+        if "order" not in self.a:  # a checkpoint from before the spatial order
+            self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
+        return self.a["order"]
+
+    def input_index(self) -> np.ndarray | None:
+        """The engine index of each input clump (``argsort(order)``), or None when the orders are the same."""
+        o = self.order
+        if np.array_equal(o, np.arange(o.shape[0])):
+            return None
+        return np.argsort(o)
+
     def state(self) -> State:
-        """A copy of the current clump state (angular velocity converted to the body frame)."""
+        """A copy of the current clump state in the input order (angular velocity converted to the body frame)."""
         a = self.a
-        return State(pos=a["cpos"].copy(), quat=a["cquat"].copy(), vel=a["cvel"].copy(),
-                     omega_body=a["cL"] / a["cinertia"], mass=a["cmass"].copy(), inertia=a["cinertia"].copy(),
-                     sphere_clump=a["sclump"].copy(), sphere_offset=a["soffset"].copy(), sphere_radius=a["sr"].copy(),
-                     sphere_material=a["smat"].copy())
+        st = State(pos=a["cpos"].copy(), quat=a["cquat"].copy(), vel=a["cvel"].copy(),
+                   omega_body=a["cL"] / a["cinertia"], mass=a["cmass"].copy(), inertia=a["cinertia"].copy(),
+                   sphere_clump=a["sclump"].copy(), sphere_offset=a["soffset"].copy(), sphere_radius=a["sr"].copy(),
+                   sphere_material=a["smat"].copy())
+        inv = self.input_index()
+        return st if inv is None else st.take(inv)
 
     def sphere_positions(self) -> np.ndarray:
         """(m, 3) float64 current sphere centres, m."""

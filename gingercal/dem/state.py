@@ -153,6 +153,31 @@ class State:
     def copy(self) -> "State":
         return State(**{k: np.array(getattr(self, k)) for k in self.__dataclass_fields__ if k != "clump_start"})
 
+    def take(self, clumps) -> "State":
+        """The clumps ``clumps`` (indices, in that order) as a new state numbered 0..k-1, each with its spheres in order."""
+        keep = np.asarray(clumps, dtype=I64).ravel()
+        if keep.size == 0 or keep.min() < 0 or keep.max() >= self.n_clumps:
+            raise InputError(f"state: clump indices must be in [0, {self.n_clumps}) and at least one")
+        counts = np.diff(self.clump_start)[keep]
+        start = np.concatenate([[0], np.cumsum(counts)])
+        sph = np.repeat(self.clump_start[keep] - start[:-1], counts) + np.arange(start[-1])
+        return State(pos=self.pos[keep], quat=self.quat[keep], vel=self.vel[keep], omega_body=self.omega_body[keep],
+                     mass=self.mass[keep], inertia=self.inertia[keep],
+                     sphere_clump=np.repeat(np.arange(keep.size, dtype=I64), counts),
+                     sphere_offset=self.sphere_offset[sph], sphere_radius=self.sphere_radius[sph],
+                     sphere_material=self.sphere_material[sph])
+
+    def spatial_order(self, cell: float) -> np.ndarray:
+        """Clump indices sorted by the cell (edge ``cell``, m) of their centre, the box's longest axis slowest.
+
+        Clumps near in space come out near in index (ties keep the input order: deterministic).
+        """
+        x = self.pos
+        lo = x.min(axis=0)
+        c = np.floor((x - lo) / cell).astype(I64)
+        axes = np.argsort(-(x.max(axis=0) - lo), kind="stable")  # longest extent first
+        return np.lexsort((c[:, axes[2]], c[:, axes[1]], c[:, axes[0]]))
+
     def sphere_positions(self) -> np.ndarray:
         """(m, 3) float64 world sphere centres (plain NumPy; for set-up and output)."""
         R = quat_to_matrix_np(self.quat)

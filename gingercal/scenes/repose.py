@@ -12,7 +12,7 @@ import numpy as np
 
 from gingercal.dem.settings import EngineSettings
 from gingercal.dem.simulation import Simulation
-from gingercal.dem.state import ClumpTemplate, State, assemble
+from gingercal.dem.state import ClumpTemplate, assemble
 from gingercal.dem.walls import Cylinder, Motion, Plane
 from gingercal.errors import InputError
 from gingercal.io.atomic import read_json, write_json
@@ -153,17 +153,6 @@ def _scaled(t: ClumpTemplate, s: float) -> ClumpTemplate:
     return ClumpTemplate(t.centres * s, t.radii * s, t.mass * s ** 3, t.inertia * s ** 5)
 
 
-def _subset(st: State, keep: np.ndarray) -> State:
-    """The clumps ``keep`` of a state, renumbered (their spheres kept in order)."""
-    sph = np.isin(st.sphere_clump, keep)
-    remap = np.full(st.n_clumps, -1, dtype=np.int64)
-    remap[keep] = np.arange(keep.size)
-    return State(pos=st.pos[keep], quat=st.quat[keep], vel=st.vel[keep], omega_body=st.omega_body[keep],
-                 mass=st.mass[keep], inertia=st.inertia[keep], sphere_clump=remap[st.sphere_clump[sph]],
-                 sphere_offset=st.sphere_offset[sph], sphere_radius=st.sphere_radius[sph],
-                 sphere_material=st.sphere_material[sph])
-
-
 def _at_rest(sim: Simulation, energy: float) -> bool:
     a = sim.a
     return bool(np.all(0.5 * a["cmass"] * np.sum(a["cvel"] ** 2, axis=1) < energy))
@@ -255,7 +244,7 @@ def run_repeat(pieces: list[Piece], mats: SceneMaterials, options: ReposeOptions
             st = sim.state()
             kept = np.flatnonzero(st.pos[:, 2] < options.cylinder_height)
             if kept.size < count:
-                sim = Simulation(_subset(st, kept), mats.table, [floor, cyl], settings)
+                sim = Simulation(st.take(kept), mats.table, [floor, cyl], settings)
                 drv = Driver(sim, options.sample_interval, repeat, progress, snapshot, snapshot_every)
                 settle(min(options.fill_time_max, 1.0), "struck off")
         kept_t, kept_s, ins_summary = ins.template[kept], ins.scale[kept], ins.summary()
