@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gingercal.dem.kernels import contact_law, rotation, wall_geometry
-from gingercal.dem.kernels.stepper import rebuild_serial
+from gingercal.dem.kernels.stepper import rebuild, rebuild_serial
 
 # -- NumPy oracles --------------------------------------------------------------------------------
 
@@ -61,7 +61,7 @@ def axis_rot(k, phi):
 # -- neighbour search -------------------------------------------------------------------------
 
 
-def _rebuild(x, r, clump, skin, cap=4000):
+def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial):
     m = x.shape[0]
     z = lambda *s: np.zeros(s)  # noqa: E731
     zi = lambda *s: np.zeros(s, dtype=np.int64)  # noqa: E731
@@ -79,7 +79,7 @@ def _rebuild(x, r, clump, skin, cap=4000):
         wall_k=zi32(1), wht=z(1, 3), whr=z(1, 3), old_wstart=zi(m + 1), old_wk=zi32(1), old_wht=z(1, 3), old_whr=z(1, 3),
         sx_build=z(m, 3), wplain=zi(0), wsph=zi(0), wsph_x=z(0, 3), wgrid=z(7), wcell_of=zi(0), wcell_start=zi(65),
         wcell_list=zi(0), wcell_xyz=zi(0, 3), rolling_hist=False, info=info)
-    status = rebuild_serial(**args)
+    status = kernel(**args)
     return status, args
 
 
@@ -137,6 +137,75 @@ def test_histories_survive_a_rebuild():
             expect = hist.get(k, np.zeros(3))
             assert np.array_equal(a["ht"][p], expect)
     assert n > 0
+
+
+def _lists(a):
+    n = int(a["row_start"][-1])
+    return {"row_start": a["row_start"].copy(), "pair_j": a["pair_j"][:n].copy(), "ht": a["ht"][:n].copy(),
+            "tstart": a["tstart"].copy(), "tlist": a["tlist"][:n].copy()}
+
+
+def test_parallel_rebuild_matches_the_serial_one_on_both_scan_paths():
+    # the parallel build scans once into arenas laid out by the current list, or twice (count, fill)
+    # when an arena is too small (the first build: the current list is empty)
+    from gingercal.dem.kernels.neighbours import (
+        arena_size,
+        arenas_fit,
+        bin_spheres,
+        grid_setup,
+        pair_scan_arena,
+    )
+
+    rng = np.random.default_rng(11)
+    m = 600
+    x = rng.uniform(0, 0.08, (m, 3))
+    r = rng.uniform(0.003, 0.005, m)
+    clump = np.sort(rng.integers(0, 400, m))
+    skin = 0.002
+    st, s = _rebuild(x, r, clump, skin, cap=20000)
+    pt, p = _rebuild(x, r, clump, skin, cap=20000, kernel=rebuild)
+    assert st == pt == 0 and s["row_start"][-1] > m
+    for k, v in _lists(s).items():
+        assert np.array_equal(v, _lists(p)[k]), k
+    hist = rng.normal(size=(int(s["row_start"][-1]), 3))
+    x2 = x + rng.normal(0, 0.0004, x.shape)
+    for a in (s, p):
+        a["ht"][: hist.shape[0]] = hist
+        a["sx"] = x2.copy()
+    # the second build of the parallel kernel takes the one-pass path (checked on copies)
+    q = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in p.items()}
+    grid_setup(q["sx"], q["rmax"], skin, q["cell_start"].shape[0] - 1, q["grid"])
+    bin_spheres(q["sx"], q["grid"], q["cell_of"], q["cell_start"], q["cell_list"], q["cell_xyz"])
+    assert arena_size(q["row_start"]) <= q["tlist"].shape[0]
+    pair_scan_arena(q["sx"], q["sr"], q["sclump"], skin, q["grid"], q["cell_start"], q["cell_list"], q["cell_xyz"],
+                    q["counts"], q["row_start"], q["tlist"])
+    assert arenas_fit(q["row_start"], q["counts"])
+    assert rebuild_serial(**s) == 0 and rebuild(**p) == 0
+    got, want = _lists(p), _lists(s)
+    for k, v in want.items():
+        assert np.array_equal(v, got[k]), k
+    got_pairs = [(i, int(p["pair_j"][t])) for i in range(m) for t in range(p["row_start"][i], p["row_start"][i + 1])]
+    assert got_pairs == brute_pairs(x2, r, clump, skin)
+    assert np.count_nonzero(np.any(p["ht"][: int(p["row_start"][-1])] != 0, axis=1)) > 0  # histories carried
+
+
+@pytest.mark.parametrize("squeeze", [0.97, 0.3])
+def test_parallel_rebuild_reports_growth_without_touching_the_lists(squeeze):
+    # 0.97: a few more pairs, the one-pass arenas hold them; 0.3: far more, the two-pass scan counts them
+    rng = np.random.default_rng(12)
+    x = rng.uniform(0, 0.03, (200, 3))
+    r = np.full(200, 0.003)
+    status, a = _rebuild(x, r, np.arange(200), 0.001, cap=20000, kernel=rebuild)
+    assert status == 0
+    before = _lists(a)
+    n = int(a["row_start"][-1])
+    a["sx"] = x * squeeze
+    a["pair_j"], a["old_j"] = a["pair_j"][:n].copy(), a["old_j"][:n].copy()  # no spare slot; tlist keeps its size
+    assert rebuild(**a) == 1 and a["info"][3] > n
+    if squeeze > 0.9:
+        assert a["info"][3] < 1.25 * n
+    assert np.array_equal(a["row_start"], before["row_start"])
+    assert np.array_equal(a["pair_j"], before["pair_j"])
 
 
 # -- wall geometry ------------------------------------------------------------------------------

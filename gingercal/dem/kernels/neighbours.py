@@ -247,6 +247,67 @@ def pair_scan_once(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, row
     return total
 
 
+@njit(**NJIT, inline="always")
+def _arena(row_start, b, nb):
+    # first scratch slot of block b in a one-pass parallel scan: 5/4 of the pairs the block's rows
+    # held in the current list (row_start) plus one slot per row, blocks one after another
+    i = row_block(row_start, b, nb)
+    return (5 * row_start[i]) // 4 + i
+
+
+@njit(**NJIT)
+def arena_size(row_start):
+    """Scratch slots :func:`pair_scan_arena` needs for the current list ``row_start``."""
+    return _arena(row_start, ROW_BLOCKS, ROW_BLOCKS)
+
+
+@njit(**NJIT_PARALLEL)
+def pair_scan_arena(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, counts, row_start, scratch):
+    """One-pass parallel scan into per-block scratch arenas laid out by the current list ``row_start``.
+
+    Block b (``row_block``: the current list's rows in blocks of equal work) writes the candidates
+    of its rows, unsorted and row after row, to ``scratch[_arena(b):_arena(b + 1)]`` while they
+    fit, and each row's count to ``counts``.  A rebuild finds nearly the pairs it found last time,
+    so the arenas nearly always hold them (:func:`arenas_fit`); then the count pass of
+    :func:`pair_scan` is saved and :func:`compact_arenas` moves the rows into place.
+    """
+    nb, nx, ny, nz = _grid_shape(grid)
+    for blk in prange(ROW_BLOCKS):
+        hi = _arena(row_start, blk + 1, ROW_BLOCKS)
+        cur = _arena(row_start, blk, ROW_BLOCKS)
+        for i in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
+            k = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, scratch, cur, hi)
+            counts[i] = k
+            cur += k
+
+
+@njit(**NJIT)
+def arenas_fit(row_start, counts):
+    """Whether every block's rows found by :func:`pair_scan_arena` fitted its arena (else: scan twice)."""
+    for b in range(ROW_BLOCKS):
+        need = 0
+        for i in range(row_block(row_start, b, ROW_BLOCKS), row_block(row_start, b + 1, ROW_BLOCKS)):
+            need += counts[i]
+        if need > _arena(row_start, b + 1, ROW_BLOCKS) - _arena(row_start, b, ROW_BLOCKS):
+            return False
+    return True
+
+
+@njit(**NJIT_PARALLEL)
+def compact_arenas(old_start, scratch, row_start, pair_j):
+    """Move each row from its arena (laid out by the previous list ``old_start``) to its row of the new
+    list ``row_start`` in ``pair_j``, sorted: the same list as :func:`pair_scan`'s fill pass."""
+    for blk in prange(ROW_BLOCKS):
+        cur = _arena(old_start, blk, ROW_BLOCKS)
+        for i in range(row_block(old_start, blk, ROW_BLOCKS), row_block(old_start, blk + 1, ROW_BLOCKS)):
+            base = row_start[i]
+            k = row_start[i + 1] - base
+            for q in range(k):
+                pair_j[base + q] = scratch[cur + q]
+            _sort_row(pair_j, base, base + k)
+            cur += k
+
+
 @njit(**NJIT)
 def prefix(counts, start):
     """start[0] = 0, start[i+1] = start[i] + counts[i]; returns the total."""

@@ -22,10 +22,14 @@ from gingercal.dem.kernels.integrate import (
     wall_displacement,
 )
 from gingercal.dem.kernels.neighbours import (
+    arena_size,
+    arenas_fit,
     bin_spheres,
     carry_history,
+    compact_arenas,
     grid_setup,
     pair_scan,
+    pair_scan_arena,
     pair_scan_once,
     prefix,
     transpose,
@@ -73,9 +77,11 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
             wcell_list, wcell_xyz, rolling_hist, info):
     """Rebuild the pair list and the wall candidates, carrying histories over; 0, or GROW if too small.
 
-    The parallel build counts every row first, then fills; the serial build (``_ONE_PASS``) scans
-    once with running offsets after keeping a copy of the current lists, and puts that copy back
-    when the new lists do not fit: either way GROW leaves the lists and histories as they were.
+    The parallel build scans once into scratch arenas sized by the current list and moves the rows
+    into place, or (when an arena is too small) counts every row first, then fills; the serial
+    build (``_ONE_PASS``) scans once with running offsets after keeping a copy of the current lists,
+    and puts that copy back when the new lists do not fit: either way GROW leaves the lists and
+    histories as they were.
     """
     m = sx.shape[0]
     grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
@@ -100,8 +106,14 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
             info[4] = nwall
             return GROW
     else:
-        pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
-                  False)
+        # one pass into scratch arenas (tlist, rebuilt below) when they hold the new rows, else count first
+        arena = arena_size(row_start) <= tlist.shape[0]
+        if arena:
+            pair_scan_arena(sx, sr, sclump, skin, grid, cell_start, cell_list, cell_xyz, counts, row_start, tlist)
+            arena = arenas_fit(row_start, counts)
+        if not arena:
+            pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
+                      False)
         wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
                   wall_start, wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
         npairs = 0
@@ -116,8 +128,11 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
         _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
                     old_wstart, old_wk, old_wht, old_whr, rolling_hist)
         prefix(counts, row_start)
-        pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
-                  True)
+        if arena:
+            compact_arenas(old_start, tlist, row_start, pair_j)
+        else:
+            pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start,
+                      pair_j, True)
         prefix(wcounts, wall_start)
         wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
                   wall_start, wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
