@@ -130,6 +130,12 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
     xi2 = x[i, 2]
     ri = r[i]
     ci = clump[i]
+    # the spheres of a clump are consecutive: every j in (i, jlo) is of i's own clump, and the
+    # index-sorted cell lists are scanned down to jlo only (S3: 10 spheres a clump)
+    m = clump.shape[0]
+    jlo = i + 1
+    while jlo < m and clump[jlo] == ci:
+        jlo += 1
     k = 0
     for d2 in range(-1, 2):
         a2 = i2 + d2
@@ -148,10 +154,8 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                 while q >= q0:
                     j = cell_list[q]
                     q -= 1
-                    if j <= i:
+                    if j < jlo:
                         break
-                    if clump[j] == ci:
-                        continue
                     if nx == 0 and (cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2):
                         continue
                     dx = x[j, 0] - xi0
@@ -210,9 +214,10 @@ def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz,
     """Count (``fill`` False) or write (``fill`` True, rows from ``row_start``) the candidate pairs of each sphere.
 
     Every cell (or bucket) lists its spheres in increasing index, so the scan runs from its end
-    and stops at the first index <= i: the half list costs no test of the other half.  A hashed
-    bucket can hold spheres of several cells (collisions): a candidate is then taken only from
-    the cell being scanned, so no pair is found twice.
+    and stops at the first index of i's own clump or below: the half list costs no test of the
+    other half, nor of the clump's own spheres.  A hashed bucket can hold spheres of several cells
+    (collisions): a candidate is then taken only from the cell being scanned, so no pair is found
+    twice.
     """
     m = x.shape[0]
     nb, nx, ny, nz = _grid_shape(grid)
