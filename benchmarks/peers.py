@@ -139,11 +139,15 @@ def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0, paral
             "ke_translational_J": sim.energy()["kinetic_translational"]}
 
 
-def repose_angle(final: np.ndarray, workdir: Path) -> float:
-    f = workdir / "final.xyzr"
-    np.savetxt(f, final)
+def repose_angle(final: np.ndarray | Path, workdir: Path) -> float:
+    """The shared analysis script's angle of a final pile: gingercal's (x, y, z, r) array or a LIGGGHTS dump."""
+    if isinstance(final, Path):
+        f, fmt = final, "liggghts"
+    else:
+        f, fmt = workdir / "final.xyzr", "xyzr"
+        np.savetxt(f, final)
     out = workdir / "angle.json"
-    subprocess.run([sys.executable, str(PEERS / "analysis" / "repose_angle.py"), str(f), "--format", "xyzr", "--json",
+    subprocess.run([sys.executable, str(PEERS / "analysis" / "repose_angle.py"), str(f), "--format", fmt, "--json",
                     str(out)], check=True, capture_output=True)
     return float(json.loads(out.read_text())["angle_deg"])
 
@@ -215,15 +219,17 @@ class PeerDecks:
                 f.chmod(0o755 if f.is_dir() or f.suffix == ".sh" else 0o644)
         self.count = 0
 
-    def _init(self, n: int) -> None:
+    def _init(self, n: int, seed: int = 12345) -> None:
+        # the decks read runs/init_N: (re)made for the wanted seed of the shared generator
         init = self.root / "runs" / f"init_{n}"
-        if not (init / "init.data").exists():
-            subprocess.run([sys.executable, str(self.root / "common" / "gen_init.py"), str(n), str(init)], check=True,
-                           capture_output=True)
+        meta = init / "init.json"
+        if not (init / "init.data").exists() or json.loads(meta.read_text()).get("seed") != seed:
+            subprocess.run([sys.executable, str(self.root / "common" / "gen_init.py"), str(n), str(init), "--seed",
+                            str(seed)], check=True, capture_output=True)
 
-    def _run(self, n_init: int, name: str, script: str, args: list) -> Path:
+    def _run(self, n_init: int, name: str, script: str, args: list, seed: int = 12345) -> Path:
         """Run ``script ARGS RUNDIR`` on the packing of ``n_init`` spheres in a fresh runs/NAME_COUNT; its folder."""
-        self._init(n_init)
+        self._init(n_init, seed)
         self.count += 1
         run = self.root / "runs" / f"{name}_{self.count}"
         subprocess.run(["bash", str(self.root / script), *map(str, args), str(run)], check=True, capture_output=True,
@@ -249,13 +255,14 @@ class Liggghts(PeerDecks):
         return [(float(a), int(b), int(c)) for a, b, c in
                 re.findall(r"Loop time of ([\d.e+-]+) on \d+ procs for (\d+) steps with (\d+) atoms", txt)]
 
-    def s2(self, n: int, ranks: int, total: float) -> dict:
-        """One S2 run (seed 12345, the shared packing); stepping time = sum of the loop times."""
-        run = self._run(n, f"h_s2_N{n}_np{ranks}", "liggghts/run_s2.sh", [n, ranks, total])
+    def s2(self, n: int, ranks: int, total: float, seed: int = 12345) -> dict:
+        """One S2 run (the shared packing of ``seed``); stepping time = sum of the loop times; the final dump."""
+        run = self._run(n, f"h_s2_N{n}_np{ranks}", "liggghts/run_s2.sh", [n, ranks, total], seed)
         loops = self._loops(run)
         steps = sum(lp[1] for lp in loops)
         loop_s = sum(lp[0] for lp in loops)
-        return {"n": n, "ranks": ranks, "steps": steps, "loop_s": loop_s, "per_sphere_step_s": loop_s / (n * steps)}
+        return {"n": n, "ranks": ranks, "steps": steps, "loop_s": loop_s, "per_sphere_step_s": loop_s / (n * steps),
+                "final_dump": run / "final.dump"}
 
     def s3(self, ranks: int, total: float) -> dict:
         """One S3 run; the timed run is the last loop (after the one-step insertion run), per sphere."""
@@ -368,7 +375,7 @@ def main(argv=None) -> int:
         if "s2" in args.scenes:
             res["s2"] = []
             for n in args.n:
-                times, angles = [], []
+                times, angles, peer_angles = [], [], []
                 peer_times: dict[int, list[float]] = {nr: [] for nr in ranks}
                 yade_times: dict[int, list[float]] = {nt: [] for nt in yade_threads} if n <= args.yade_max_n else {}
                 for k in range(max(args.repeats, args.seeds) if n == args.n[0] else args.repeats):
@@ -380,6 +387,7 @@ def main(argv=None) -> int:
                     print(f"S2 N={n} seed {seed}: {r['per_sphere_step_s']:.3e} s/sphere-step ({r['steps']} steps, "
                           f"stepping {r['stepping_s']:.1f} s, first call {r['first_call_s']:.2f} s)"
                           + (f", angle {angles[-1]:.1f} deg" if k < len(angles) else ""), flush=True)
+                    # the timing runs (k < repeats) on the timed seed; the angle runs (k < seeds) on gingercal's seed
                     for nr in ranks if k < args.repeats else []:
                         p = lg.s2(n, nr, args.total)
                         peer_times[nr].append(p["per_sphere_step_s"])
@@ -387,6 +395,10 @@ def main(argv=None) -> int:
                               f"{p['per_sphere_step_s']:.3e} s/sphere-step ({p['steps']} steps, "
                               f"loop {p['loop_s']:.1f} s)",
                               flush=True)
+                    if lg is not None and args.seeds > 1 and k < args.seeds and n <= 2000:
+                        p = lg.s2(n, 1, args.total, seed)
+                        peer_angles.append(repose_angle(p["final_dump"], work))
+                        print(f"S2 N={n} seed {seed} LIGGGHTS serial: angle {peer_angles[-1]:.1f} deg", flush=True)
                     for nt in yade_times if k < args.repeats else []:
                         p = ya.s2(n, nt, args.total)
                         yade_times[nt].append(p["per_sphere_step_s"])
@@ -396,6 +408,16 @@ def main(argv=None) -> int:
                 if len(angles) > 1:
                     row["angle_mean_deg"] = statistics.mean(angles)
                     row["angle_sem_deg"] = statistics.stdev(angles) / math.sqrt(len(angles))
+                if len(angles) > 1 and len(peer_angles) > 1:
+                    # the same-physics bar: the means over the seeds agree within two standard errors of the difference
+                    pm, ps = statistics.mean(peer_angles), statistics.stdev(peer_angles) / math.sqrt(len(peer_angles))
+                    diff, se = row["angle_mean_deg"] - pm, math.hypot(row["angle_sem_deg"], ps)
+                    row.update(liggghts_angles_deg=peer_angles, liggghts_angle_mean_deg=pm, liggghts_angle_sem_deg=ps,
+                               angle_difference_deg=diff, angle_difference_se_deg=se, angles_agree=abs(diff) <= 2 * se)
+                    print(f"S2 N={n} angle over {len(angles)} seeds: gingercal {row['angle_mean_deg']:.2f} ± "
+                          f"{row['angle_sem_deg']:.2f} deg, LIGGGHTS {pm:.2f} ± {ps:.2f} deg; difference {diff:+.2f} ± "
+                          f"{se:.2f} deg: {'within' if abs(diff) <= 2 * se else 'outside'} two standard errors",
+                          flush=True)
                 res["s2"].append(row)
                 print(f"S2 N={n}: median {row['median_per_sphere_step_s']:.3e} s/sphere-step over {len(times)} runs")
                 if ranks:
