@@ -92,6 +92,8 @@ class Simulation:
             self.a = _restore["arrays"]
             if "wplain" not in self.a:  # a checkpoint from before the fixed-sphere walls
                 self.a.update(self._wall_index(self.a["wall_type"]))
+            if "order" not in self.a:  # a checkpoint from before the spatial order: the input's
+                self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
                 if k not in self.a:
@@ -387,8 +389,6 @@ class Simulation:
     @property
     def order(self) -> np.ndarray:
         """(n,) int64: the input-state index of each engine clump (the identity below SORT_MIN_SPHERES)."""
-        if "order" not in self.a:  # a checkpoint from before the spatial order
-            self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
         return self.a["order"]
 
     def input_index(self) -> np.ndarray | None:
