@@ -94,6 +94,7 @@ class Simulation:
                 self.a.update(self._wall_index(self.a["wall_type"]))
             if "order" not in self.a:  # a checkpoint from before the spatial order: the input's
                 self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
+            self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
                 if k not in self.a:
@@ -124,6 +125,7 @@ class Simulation:
             state = state.take(order)
         self.a = self._allocate(state, w)
         self.a["order"] = order
+        self._inv = self._input_index(order)
         self._info = np.zeros(8, dtype=np.int64)
         self._info[6] = 1
         self._call(0)
@@ -391,12 +393,14 @@ class Simulation:
         """(n,) int64: the input-state index of each engine clump (the identity below SORT_MIN_SPHERES)."""
         return self.a["order"]
 
+    @staticmethod
+    def _input_index(order: np.ndarray) -> np.ndarray | None:
+        # argsort(order), or None for the identity (the order is fixed at set-up: computed once)
+        return None if np.array_equal(order, np.arange(order.shape[0])) else np.argsort(order)
+
     def input_index(self) -> np.ndarray | None:
         """The engine index of each input clump (``argsort(order)``), or None when the orders are the same."""
-        o = self.order
-        if np.array_equal(o, np.arange(o.shape[0])):
-            return None
-        return np.argsort(o)
+        return self._inv
 
     def state(self) -> State:
         """A copy of the current clump state in the input order (angular velocity converted to the body frame)."""
