@@ -163,6 +163,68 @@ def test_large_systems_step_in_spatial_order_and_report_in_input_order(tmp_path,
     assert np.array_equal(again.a["cpos"], sim.a["cpos"])
 
 
+def _scrambled_order(x, cell):
+    # a stand-in for the spatial order in _resort: a permutation that depends on the positions only
+    # (so that a restart draws the same one), far from the identity (most pairs swap rows)
+    return np.random.default_rng(int(np.abs(x).sum() * 1e6) % 2 ** 32).permutation(x.shape[0])
+
+
+@pytest.mark.parametrize("model", ["epsd", "cdt_liggghts"])
+def test_resort_renumbers_the_clumps_without_changing_the_physics(monkeypatch, model):
+    # a renumbering between steps carries every per-clump and per-sphere quantity, the pair and wall
+    # histories (sign-flipped where a pair's spheres swap roles) and the energy counters with it
+    state = random_clumps(7, n=640, with_velocity=False)
+    assert state.n_spheres >= SORT_MIN_SPHERES
+    # strong gravity: within 150 steps the lowest layer lands on the plane (wall histories)
+    s = EngineSettings(gravity=(0.0, 0.0, -200.0), rolling_model=model, parallel=False)
+    walls = [Plane((0.0, 0.0, -0.007), (0.0, 0.0, 1.0))]
+    mats = table(mur=0.2)
+    a = run(state, s, 150, walls, mats)
+    b = run(state, s, 150, walls, mats)
+    assert a.contact_count() > 30 and int(a.a["wall_start"][-1]) > 30
+    assert np.any(a.a["ht"] != 0.0) and (model != "epsd" or np.any(a.a["hr"] != 0.0))
+    order0 = a.order.copy()
+    monkeypatch.setattr(simulation_module, "spatial_order", _scrambled_order)
+    a._resort()
+    assert not np.array_equal(a.order, order0)
+    assert np.array_equal(np.sort(a.order), np.arange(state.n_clumps))
+    for sim in (a, b):
+        sim.run(150)  # 150 < SORT_INTERVAL: no other re-sort
+    sa, sb = a.state(), b.state()
+    assert np.allclose(sa.pos, sb.pos, rtol=0, atol=1e-12)
+    assert np.allclose(sa.vel, sb.vel, rtol=0, atol=1e-9)
+    assert np.allclose(sa.omega_body, sb.omega_body, rtol=0, atol=1e-6)
+    ea, eb = a.energy(), b.energy()
+    for k in ("total", "dissipated_friction", "dissipated_rolling", "elastic_tangential", "elastic_rolling"):
+        assert math.isclose(ea[k], eb[k], rel_tol=1e-9, abs_tol=1e-15), k
+    assert a.contact_count() == b.contact_count()
+
+
+def test_periodic_resort_is_deterministic_across_calls_and_restarts(tmp_path, monkeypatch):
+    # the re-sort falls on global step multiples of SORT_INTERVAL: a run split into calls, or restarted
+    # from a checkpoint between two re-sorts, renumbers at the same steps and continues bit-identically
+    monkeypatch.setattr(simulation_module, "SORT_INTERVAL", 40)
+    monkeypatch.setattr(simulation_module, "spatial_order", _scrambled_order)
+    state = random_clumps(8, n=640, with_velocity=False)
+    s = EngineSettings(gravity=(0.0, 0.0, -200.0), rolling_model="epsd", parallel=False)
+    walls = [Plane((0.0, 0.0, -0.007), (0.0, 0.0, 1.0))]
+    whole = run(state, s, 130, walls)
+    split = Simulation(state, table(), walls, s)
+    seen = []
+    split.run(30, callback=lambda sim: seen.append(sim.step), chunk=15)  # 15, 30: chunks split at 40 not called
+    assert seen == [15, 30]
+    split.run(25)  # crosses step 40
+    ck = split.save_checkpoint(tmp_path / "ck.npz")
+    again = Simulation.load_checkpoint(ck)
+    for sim in (split, again):
+        sim.run(75)  # crosses 80 and 120
+    assert whole.step == split.step == again.step == 130
+    assert not np.array_equal(whole.order, Simulation(state, table(), walls, s).order)
+    for k in whole.a:
+        assert np.array_equal(whole.a[k], split.a[k]), k
+        assert np.array_equal(whole.a[k], again.a[k]), k
+
+
 def _rebound(walls, x0, v0, steps=4000):
     st = spheres([x0], 0.004, SOFT.density, velocities=np.array([v0]))
     sim = Simulation(st, table(0.6, 0.3, 0.0), walls, EngineSettings(gravity=(0.0, 0.0, 0.0)))

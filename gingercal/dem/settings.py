@@ -31,6 +31,10 @@ PARALLEL_MIN_SPHERES = 1000
 #: data it wrote itself.  A settling S2 pile (N = 2000, two threads, both orders in one process):
 #: 680-800 µs a step in the input order, 380-460 µs in spatial order (docs/engine.md).
 SORT_MIN_SPHERES = 1000
+#: ... and numbers them again every this many steps (at global step multiples, so that a run split into
+#: calls or restarted from a checkpoint re-sorts at the same steps): particles that flow (a pile spreading
+#: after the lift) scatter the set-up order, and the threads' shared cache lines come back (docs/engine.md).
+SORT_INTERVAL = 1000
 #: The Hertz contact at the largest expected impact speed must span at least this many steps.
 MIN_STEPS_PER_CONTACT = 20
 

@@ -17,13 +17,14 @@ from gingercal.dem.kernels.wall_geometry import SPHERE
 from gingercal.dem.settings import (
     MIN_STEPS_PER_CONTACT,
     PARALLEL_MIN_SPHERES,
+    SORT_INTERVAL,
     SORT_MIN_SPHERES,
     TIME_STEP_REFUSE_FRACTION,
     TIME_STEP_WARN_FRACTION,
     EngineSettings,
     settings_from_mapping,
 )
-from gingercal.dem.state import State, quat_to_matrix_np
+from gingercal.dem.state import State, quat_to_matrix_np, spatial_order
 from gingercal.dem.walls import compile_walls
 from gingercal.errors import FileFormatError, InputError, SimulationError
 from gingercal.io.atomic import atomic_write_bytes
@@ -74,12 +75,13 @@ class Simulation:
     order : (n,) int64              input clump index of each engine clump (see below)
 
     From :data:`~gingercal.dem.settings.SORT_MIN_SPHERES` spheres up the engine numbers the clumps in
-    spatial order at set-up (clumps near in space near in index: the parallel kernels' threads then
-    read mostly their own data).  ``a`` and the per-clump and per-sphere observables
-    (:meth:`sphere_positions`, :meth:`omega_world`, :meth:`set_velocities`) use the engine's order;
-    ``order[k]`` is the index in the input state of engine clump k, :meth:`state` and the trajectory
-    and VTK output (``gingercal.dem.output``) are in the input order.  Below that size the order is
-    the input's.
+    spatial order at set-up and again every :data:`~gingercal.dem.settings.SORT_INTERVAL` steps
+    (clumps near in space near in index: the parallel kernels' threads then read mostly their own
+    data).  ``a`` and the per-clump and per-sphere observables (:meth:`sphere_positions`,
+    :meth:`omega_world`, :meth:`set_velocities`) use the engine's order of the moment, which a
+    :meth:`run` of that many steps can change; ``order[k]`` is the index in the input state of engine
+    clump k now, and :meth:`state` and the trajectory and VTK output (``gingercal.dem.output``) are in
+    the input order.  Below that size the order is the input's, always.
     """
 
     def __init__(self, state: State, materials: MaterialTable, walls: list | None = None,
@@ -118,10 +120,8 @@ class Simulation:
         self.time0 = 0.0
         self.rebuilds = 0
         order = np.arange(state.n_clumps, dtype=np.int64)
-        if state.n_spheres >= SORT_MIN_SPHERES and state.n_clumps > 1:
-            # cells of the neighbour cut-off of the largest clump (its bounding sphere)
-            reach = np.linalg.norm(state.sphere_offset, axis=1) + state.sphere_radius
-            order = state.spatial_order(2.0 * float(np.max(reach)) + self.skin)
+        if self._sorted(state.n_spheres, state.n_clumps):
+            order = state.spatial_order(self._sort_cell(state.sphere_offset, state.sphere_radius))
             state = state.take(order)
         self.a = self._allocate(state, w)
         self.a["order"] = order
@@ -131,6 +131,15 @@ class Simulation:
         self._call(0)
 
     # -- set-up ----------------------------------------------------------------------------
+
+    @staticmethod
+    def _sorted(n_spheres: int, n_clumps: int) -> bool:
+        # whether the engine keeps its clumps in spatial order (set-up and every SORT_INTERVAL steps)
+        return n_spheres >= SORT_MIN_SPHERES and n_clumps > 1
+
+    def _sort_cell(self, offset: np.ndarray, radius: np.ndarray) -> float:
+        # cells of the neighbour cut-off of the largest clump (its bounding sphere), m
+        return 2.0 * float(np.max(np.linalg.norm(offset, axis=1) + radius)) + self.skin
 
     def _check_pairs(self, state: State, w: dict) -> None:
         n = len(self.materials.solids)
@@ -348,12 +357,80 @@ class Simulation:
         if nsteps < 0:
             raise InputError(f"simulation: nsteps must be >= 0, found {nsteps}")
         left = int(nsteps)
+        a = self.a
+        sorts = self._sorted(a["sr"].shape[0], a["cpos"].shape[0])
         while left > 0:
             k = left if chunk <= 0 else min(chunk, left)
-            self._call(k)
             left -= k
+            while k > 0:
+                # stop at the next multiple of SORT_INTERVAL (global steps) to number the clumps again
+                part = min(k, SORT_INTERVAL - self.step % SORT_INTERVAL) if sorts else k
+                self._call(part)
+                k -= part
+                if sorts and self.step % SORT_INTERVAL == 0:
+                    self._resort()
             if callback is not None:
                 callback(self)
+
+    def _resort(self) -> None:
+        """Number the clumps in spatial order of their current centres again (every SORT_INTERVAL steps).
+
+        Permutes every per-clump and per-sphere array in place (references to ``a``'s arrays stay
+        valid), renumbers the pair and wall-contact lists with their histories (a pair whose two
+        spheres swap roles gets the opposite tangential and rolling history: both are i's relative to
+        j) and forces a neighbour rebuild at the next step, which carries the histories over as any
+        rebuild does.  ``order`` and the input index follow; physics is unchanged (round-off: other
+        summation orders).
+        """
+        a = self.a
+        perm = spatial_order(a["cpos"], self._sort_cell(a["soffset"], a["sr"]))
+        n = perm.shape[0]
+        if np.array_equal(perm, np.arange(n)):
+            return
+        cs = a["clump_start"]
+        counts = np.diff(cs)[perm]
+        start = np.concatenate([[0], np.cumsum(counts)])
+        m = int(start[-1])
+        sph = np.repeat(cs[perm] - start[:-1], counts) + np.arange(m)  # old sphere of each new sphere
+        new_of = np.empty(m, dtype=np.int64)
+        new_of[sph] = np.arange(m)
+        for k in (*_CLUMP, "order"):
+            if k != "clump_start":
+                a[k][:] = a[k][perm]
+        cs[:] = start
+        for k in _SPHERE:
+            if k != "sclump":
+                a[k][:] = a[k][sph]
+        a["sclump"][:] = np.repeat(np.arange(n, dtype=a["sclump"].dtype), counts)
+        rolling_hist = self.settings.rolling_model == "epsd"
+        # pairs: row min(i', j'), sorted by row then j' (the rebuild's history lookup bisects rows)
+        rs = a["row_start"]
+        npairs = int(rs[-1])
+        i_new = new_of[np.repeat(np.arange(m), np.diff(rs))]
+        j_new = new_of[a["pair_j"][:npairs]]
+        swap = j_new < i_new
+        row = np.where(swap, j_new, i_new)
+        col = np.where(swap, i_new, j_new)
+        o = np.lexsort((col, row))
+        a["pair_j"][:npairs] = col[o]
+        sign = np.where(swap, -1.0, 1.0)[o][:, None]
+        ht = a["ht"][:npairs][o]
+        ht[:, :3] *= sign  # the approach speed (column 3) is the pair's, not i's
+        a["ht"][:npairs] = ht
+        for k in ("pair_f",) + (("hr",) if rolling_hist else ()):
+            a[k][:npairs] = a[k][:npairs][o] * sign
+        a["pair_tj"][:npairs] = 0.0  # recomputed with the forces (no step reads it before)
+        rs[:] = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=m))])
+        # wall contacts: rows follow their sphere, each row's order (sorted by element) kept
+        ws = a["wall_start"]
+        nw = int(ws[-1])
+        wrow = new_of[np.repeat(np.arange(m), np.diff(ws))]
+        o = np.argsort(wrow, kind="stable")
+        for k in ("wall_k", "wht", "wact") + (("whr",) if rolling_hist else ()):
+            a[k][:nw] = a[k][:nw][o]
+        ws[:] = np.concatenate([[0], np.cumsum(np.bincount(wrow, minlength=m))])
+        self._inv = self._input_index(a["order"])
+        self._info[6] = 1
 
     def run_for(self, duration: float, **kw) -> None:
         """Advance by ``duration`` seconds (rounded to whole steps)."""
@@ -395,7 +472,7 @@ class Simulation:
 
     @staticmethod
     def _input_index(order: np.ndarray) -> np.ndarray | None:
-        # argsort(order), or None for the identity (the order is fixed at set-up: computed once)
+        # argsort(order), or None for the identity (computed when the order changes: set-up, re-sort, restore)
         return None if np.array_equal(order, np.arange(order.shape[0])) else np.argsort(order)
 
     def input_index(self) -> np.ndarray | None:

@@ -172,11 +172,7 @@ class State:
 
         Clumps near in space come out near in index (ties keep the input order: deterministic).
         """
-        x = self.pos
-        lo = x.min(axis=0)
-        c = np.floor((x - lo) / cell).astype(I64)
-        axes = np.argsort(-(x.max(axis=0) - lo), kind="stable")  # longest extent first
-        return np.lexsort((c[:, axes[2]], c[:, axes[1]], c[:, axes[0]]))
+        return spatial_order(self.pos, cell)
 
     def sphere_positions(self) -> np.ndarray:
         """(m, 3) float64 world sphere centres (plain NumPy; for set-up and output)."""
@@ -186,6 +182,17 @@ class State:
     def omega_world(self) -> np.ndarray:
         """(n, 3) float64 angular velocity in the world frame, rad/s."""
         return np.einsum("nij,nj->ni", quat_to_matrix_np(self.quat), self.omega_body)
+
+
+def spatial_order(x: np.ndarray, cell: float) -> np.ndarray:
+    """Indices of the points ``x`` (k, 3) sorted by their cell (edge ``cell``, m), the longest axis slowest.
+
+    Ties keep the given order (a stable sort: the same points give the same order).
+    """
+    lo = x.min(axis=0)
+    c = np.floor((x - lo) / cell).astype(I64)
+    axes = np.argsort(-(x.max(axis=0) - lo), kind="stable")  # longest extent first
+    return np.lexsort((c[:, axes[2]], c[:, axes[1]], c[:, axes[0]]))
 
 
 def quat_to_matrix_np(q: np.ndarray) -> np.ndarray:
