@@ -72,7 +72,7 @@ def free_clump(quick: bool) -> list:
     rows = [
         _check(name, "energy, max relative deviation over 1e5 steps", 0.0, e_dev, e_dev, 1e-6, e_dev <= 1e-6, src),
         _check(name, "|L| vector, max relative deviation over 1e5 steps", 0.0, l_dev, l_dev, 1e-6, l_dev <= 1e-6, src),
-        _check(name, "tennis-racket flips in 1e5 steps", f">= 1", str(len(flips)), None, ">= 1", len(flips) >= 1, src),
+        _check(name, "tennis-racket flips in 1e5 steps", ">= 1", str(len(flips)), None, ">= 1", len(flips) >= 1, src),
     ]
     if len(flips) >= 2:
         interval = float(np.mean(np.diff(t_flip)))
