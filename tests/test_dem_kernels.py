@@ -348,7 +348,7 @@ def test_isotropic_rotation_is_the_exact_rotation_on_both_sides_of_the_series(ha
     dq = np.array([math.cos(x), *(math.sin(x) * axis)])  # q ⊗ (cos x, sin x ω̂)
     w0, v0 = q[0], q[1:]
     expect = np.array([w0 * dq[0] - v0 @ dq[1:], *(w0 * dq[1:] + dq[0] * v0 + np.cross(v0, dq[1:]))])
-    assert np.allclose(out[:4], expect, rtol=0, atol=1e-15)  # a few ulp
+    assert np.allclose(out[:4], expect, rtol=0, atol=4e-16)
     assert np.array_equal(out[4:], L)
     qq = np.array(out[:4])
     for _ in range(2000):

@@ -36,26 +36,19 @@ def quat_rotate_inv(q0, q1, q2, q3, vx, vy, vz):
     return quat_rotate(q0, -q1, -q2, -q3, vx, vy, vz)
 
 
-#: Below this |angle| (rad) :func:`cos_sinc` uses the Taylor series of cos x and sin(x)/x to x^6: the first
+#: Below this |angle| (rad) :func:`cos_sin` uses the Taylor series of cos and sin to x^6 and x^7: the first
 #: terms left out are below 3e-21 relative, so the values are those of math.cos and math.sin to round-off.
 SMALL_ANGLE = 1e-2
 
 
 @njit(**NJIT)
-def cos_sinc(x):
-    """(cos x, sin(x) / x); by their Taylor series below |x| = SMALL_ANGLE (a step's rotation angles are ~1e-3)."""
+def cos_sin(x):
+    """(cos x, sin x); by their Taylor series below |x| = SMALL_ANGLE (a step's rotation angles are ~1e-3)."""
     if abs(x) < SMALL_ANGLE:
         x2 = x * x
         return (1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0))),
-                1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0))))
-    return math.cos(x), math.sin(x) / x
-
-
-@njit(**NJIT)
-def cos_sin(x):
-    """(cos x, sin x), the series of :func:`cos_sinc` below |x| = SMALL_ANGLE."""
-    c, sc = cos_sinc(x)
-    return c, x * sc
+                x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0)))))
+    return math.cos(x), math.sin(x)
 
 
 @njit(**NJIT)
@@ -81,10 +74,17 @@ def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
     w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if w == 0.0:
         return q0, q1, q2, q3
-    # the half angle x = |ω| h / 2 of a step is small (1.4e-3 at most in a settling S2 pile), and
-    # sin(x) / |ω| = (h / 2) sin(x) / x: the series, no division (docs/engine.md)
-    c, sc = cos_sinc(0.5 * h * w)
-    s = 0.5 * h * sc
+    x = 0.5 * h * w
+    if x < SMALL_ANGLE:
+        # the half angle of a step is small (1.4e-3 at most in a settling S2 pile): Taylor series of
+        # cos x and sin(x)/x to x^6, exact to round-off (the first terms left out are < 3e-21); a
+        # third cheaper than cos and sin for a sphere's step (docs/engine.md)
+        x2 = x * x
+        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0)))
+        s = 0.5 * h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0))))
+    else:
+        c = math.cos(x)
+        s = math.sin(x) / w
     b1 = s * w0
     b2 = s * w1
     b3 = s * w2
