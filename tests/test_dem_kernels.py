@@ -356,12 +356,6 @@ def test_isotropic_rotation_is_the_exact_rotation_on_both_sides_of_the_series(ha
     assert abs(qq @ qq - 1.0) <= 1e-14 + 4e-16
 
 
-def test_cos_sin_series_gives_cos_and_sin_to_round_off():
-    for x in (0.0, 1e-9, -3e-4, 1.4e-3, -0.0099, 0.00999999, 0.01, -0.5, 2.0):
-        c, s = rotation.cos_sin(x)
-        assert c == pytest.approx(math.cos(x), rel=3e-16, abs=0) and s == pytest.approx(math.sin(x), rel=3e-16, abs=1e-300)
-
-
 def test_quaternion_rotation_matches_matrix():
     rng = np.random.default_rng(9)
     for _ in range(20):

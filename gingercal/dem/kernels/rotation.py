@@ -36,28 +36,15 @@ def quat_rotate_inv(q0, q1, q2, q3, vx, vy, vz):
     return quat_rotate(q0, -q1, -q2, -q3, vx, vy, vz)
 
 
-#: Below this |angle| (rad) :func:`cos_sin` uses the Taylor series of cos and sin to x^6 and x^7: the first
-#: terms left out are below 3e-21 relative, so the values are those of math.cos and math.sin to round-off.
-SMALL_ANGLE = 1e-2
-
-
-@njit(**NJIT)
-def cos_sin(x):
-    """(cos x, sin x); by their Taylor series below |x| = SMALL_ANGLE (a step's rotation angles are ~1e-3)."""
-    if abs(x) < SMALL_ANGLE:
-        x2 = x * x
-        return (1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0))),
-                x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0)))))
-    return math.cos(x), math.sin(x)
-
-
 @njit(**NJIT)
 def _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, k, phi):
     # Rotate the body by phi about its own axis k: q <- q ⊗ (cos phi/2, sin phi/2 e_k),
     # and the body-frame momentum by the inverse rotation, L <- R_k(phi)^T L.
     # (Scalars in, tuple out: array arguments to inner functions cost a reference count each.)
-    c, s = cos_sin(0.5 * phi)
-    cp, sp = cos_sin(phi)
+    c = math.cos(0.5 * phi)
+    s = math.sin(0.5 * phi)
+    cp = math.cos(phi)
+    sp = math.sin(phi)
     if k == 0:
         return (q0 * c - q1 * s, q1 * c + q0 * s, q2 * c + q3 * s, q3 * c - q2 * s,
                 L0, cp * L1 + sp * L2, -sp * L1 + cp * L2)
@@ -75,7 +62,7 @@ def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
     if w == 0.0:
         return q0, q1, q2, q3
     x = 0.5 * h * w
-    if x < SMALL_ANGLE:
+    if x < 1e-2:
         # the half angle of a step is small (1.4e-3 at most in a settling S2 pile): Taylor series of
         # cos x and sin(x)/x to x^6, exact to round-off (the first terms left out are < 3e-21); a
         # third cheaper than cos and sin for a sphere's step (docs/engine.md)
