@@ -61,17 +61,8 @@ def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
     w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if w == 0.0:
         return q0, q1, q2, q3
-    x = 0.5 * h * w
-    if x < 1e-2:
-        # the half angle of a step is small (1.4e-3 at most in a settling S2 pile): Taylor series of
-        # cos x and sin(x)/x to x^6, exact to round-off (the first terms left out are < 3e-21); a
-        # third cheaper than cos and sin for a sphere's step (docs/engine.md)
-        x2 = x * x
-        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0)))
-        s = 0.5 * h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0))))
-    else:
-        c = math.cos(x)
-        s = math.sin(x) / w
+    c = math.cos(0.5 * h * w)
+    s = math.sin(0.5 * h * w) / w
     b1 = s * w0
     b2 = s * w1
     b3 = s * w2
@@ -102,17 +93,12 @@ def free_rotation(q0, q1, q2, q3, L0, L1, L2, I0, I1, I2, h):
     """
     if I0 == I1 and I1 == I2:
         # isotropic body (a sphere): the free flow is one exact rotation about the constant ω
-        iI = 1.0 / I0
-        q0, q1, q2, q3 = _isotropic_rotation(q0, q1, q2, q3, L0 * iI, L1 * iI, L2 * iI, h)
+        q0, q1, q2, q3 = _isotropic_rotation(q0, q1, q2, q3, L0 / I0, L1 / I0, L2 / I0, h)
     else:
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 2, 0.5 * h * L2 / I2)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 1, 0.5 * h * L1 / I1)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 0, h * L0 / I0)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 1, 0.5 * h * L1 / I1)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 2, 0.5 * h * L2 / I2)
-    n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
-    if abs(n2 - 1.0) <= 1e-14:
-        # |q| within 5e-15 of 1: leave it (the square root and division were a fifth of a sphere's step)
-        return q0, q1, q2, q3, L0, L1, L2
-    inv = 1.0 / math.sqrt(n2)  # one division, not four
-    return q0 * inv, q1 * inv, q2 * inv, q3 * inv, L0, L1, L2
+    nrm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    return q0 / nrm, q1 / nrm, q2 / nrm, q3 / nrm, L0, L1, L2
