@@ -24,7 +24,7 @@ from gingercal.dem.settings import (
     EngineSettings,
     settings_from_mapping,
 )
-from gingercal.dem.state import State, quat_to_matrix_np, spatial_order
+from gingercal.dem.state import State, quat_to_matrix_np, regroup_spheres, spatial_order
 from gingercal.dem.walls import compile_walls
 from gingercal.errors import FileFormatError, InputError, SimulationError
 from gingercal.io.atomic import atomic_write_bytes
@@ -388,10 +388,8 @@ class Simulation:
         if np.array_equal(perm, np.arange(n)):
             return
         cs = a["clump_start"]
-        counts = np.diff(cs)[perm]
-        start = np.concatenate([[0], np.cumsum(counts)])
-        m = int(start[-1])
-        sph = np.repeat(cs[perm] - start[:-1], counts) + np.arange(m)  # old sphere of each new sphere
+        start, sph, sclump = regroup_spheres(cs, perm)  # sph: the old index of each new sphere
+        m = sph.shape[0]
         new_of = np.empty(m, dtype=np.int64)
         new_of[sph] = np.arange(m)
         for k in (*_CLUMP, "order"):
@@ -401,7 +399,7 @@ class Simulation:
         for k in _SPHERE:
             if k != "sclump":
                 a[k][:] = a[k][sph]
-        a["sclump"][:] = np.repeat(np.arange(n, dtype=a["sclump"].dtype), counts)
+        a["sclump"][:] = sclump
         rolling_hist = self.settings.rolling_model == "epsd"
         # pairs: row min(i', j'), sorted by row then j' (the rebuild's history lookup bisects rows)
         rs = a["row_start"]

@@ -158,12 +158,9 @@ class State:
         keep = np.asarray(clumps, dtype=I64).ravel()
         if keep.size == 0 or keep.min() < 0 or keep.max() >= self.n_clumps:
             raise InputError(f"state: clump indices must be in [0, {self.n_clumps}) and at least one")
-        counts = np.diff(self.clump_start)[keep]
-        start = np.concatenate([[0], np.cumsum(counts)])
-        sph = np.repeat(self.clump_start[keep] - start[:-1], counts) + np.arange(start[-1])
+        start, sph, sclump = regroup_spheres(self.clump_start, keep)
         return State(pos=self.pos[keep], quat=self.quat[keep], vel=self.vel[keep], omega_body=self.omega_body[keep],
-                     mass=self.mass[keep], inertia=self.inertia[keep],
-                     sphere_clump=np.repeat(np.arange(keep.size, dtype=I64), counts),
+                     mass=self.mass[keep], inertia=self.inertia[keep], sphere_clump=sclump,
                      sphere_offset=self.sphere_offset[sph], sphere_radius=self.sphere_radius[sph],
                      sphere_material=self.sphere_material[sph])
 
@@ -182,6 +179,18 @@ class State:
     def omega_world(self) -> np.ndarray:
         """(n, 3) float64 angular velocity in the world frame, rad/s."""
         return np.einsum("nij,nj->ni", quat_to_matrix_np(self.quat), self.omega_body)
+
+
+def regroup_spheres(clump_start: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The spheres of the clumps ``keep`` (in that order), each clump's consecutive as before.
+
+    Returns the new ``clump_start`` (k + 1,), the old index of each new sphere and each new sphere's
+    new clump index (int64).
+    """
+    counts = np.diff(clump_start)[keep]
+    start = np.concatenate([[0], np.cumsum(counts)])
+    sph = np.repeat(clump_start[keep] - start[:-1], counts) + np.arange(start[-1])
+    return start, sph, np.repeat(np.arange(keep.size, dtype=I64), counts)
 
 
 def spatial_order(x: np.ndarray, cell: float) -> np.ndarray:
