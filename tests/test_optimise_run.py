@@ -22,9 +22,10 @@ from helpers import sphere_clump
 
 
 
-# a 70 mm cylinder of 100 spheres of 5 mm: 1-2 s a run here, with a pile that has both flanks
-OPTS = {"cylinder_diameter": 0.07, "cylinder_height": 0.12, "count": 100, "image_width": 480, "image_height": 360,
-        "fill_time_max": 1.0, "pile_time_max": 1.5}
+# a column of 300 spheres of 5 mm in a cylinder of six diameters: ~2 s a run here, a cone with both flanks on every
+# seed tried (tests/test_scene_repose.py; a 100-sphere mound in 70 mm had a flank fit fail on some realisations)
+OPTS = {"cylinder_diameter": 0.06, "cylinder_height": 0.3, "count": 300, "image_width": 480, "image_height": 360,
+        "fill_time_max": 1.5, "pile_time_max": 2.0}
 SETS = [a for k, v in OPTS.items() for a in ("--set", f"{k}={v}")]
 TARGETS = (("e1", "contacts.particle-particle", "restitution"), ("f3", "contacts.particle-particle", "sliding_friction"))
 

@@ -18,26 +18,44 @@ STEEL = SolidSpec("steel", 7850.0, 2.06e11, 0.30, 7.9e10)
 R = 0.005
 
 
-def run(mu, mu_r, out_dir=None, **kw):
+def run(mu, mu_r, out_dir=None, seed=1, **kw):
     table = MaterialTable((GINGER, STEEL), {(0, 0): PairSpec(0.416, mu, mu_r), (0, 1): PairSpec(0.439, mu, mu_r)})
-    opts = repose.ReposeOptions(cylinder_diameter=0.08, cylinder_height=0.16, count=150, image_width=800,
-                                image_height=600, fill_time_max=1.5, **kw)
+    opts = repose.ReposeOptions(**({"cylinder_diameter": 0.08, "cylinder_height": 0.16, "count": 150, "image_width": 800,
+                                    "image_height": 600, "fill_time_max": 1.5} | kw))
     return repose.run_repeat(pieces_from(ClumpTemplate.sphere(R, GINGER.density)), scene_materials(table), opts,
-                             EngineSettings(), repeat_rng(1, 0), out_dir=out_dir)
+                             EngineSettings(), repeat_rng(seed, 0), out_dir=out_dir)
+
+
+#: a column of 300 spheres in a cylinder of six diameters collapses into a cone 4-6 diameters high (~2 s a pile
+#: here): its flanks span enough columns for both fits on every one of 30 seeds tried.  A 150-sphere pile in an
+#: 80 mm cylinder is a mound 4 diameters high whose positions fit failed on 2 of 10 seeds ("the left flank has 5
+#: columns in the band") and whose two measures differed by up to 17 deg: a test on one such pile held by luck.
+CONE = {"cylinder_diameter": 0.06, "cylinder_height": 0.3, "count": 300, "pile_time_max": 2.0}
+
+
+def _same_view(res) -> float:
+    """The positions fit's mean angle over its two flanks of azimuth 0, the rendered view's plane."""
+    flanks = [f["angle_deg"] for f in res.info["positions_fit"]["flanks"] if f["azimuth_deg"] == 0.0]
+    assert len(flanks) == 2
+    return float(np.mean(flanks))
 
 
 def test_frictional_pile_stands_and_both_measures_agree(tmp_path):
     from PIL import Image
 
-    res = run(0.5, 0.3, out_dir=tmp_path, pile_time_max=2.0)
-    o = res.observables
-    assert 20.0 < o["angle_positions_deg"] < 45.0
-    assert o["angle_image_deg"] == pytest.approx(o["angle_positions_deg"], abs=2.0)
-    assert o["angle_difference_deg"] == pytest.approx(o["angle_image_deg"] - o["angle_positions_deg"])
-    assert o["pile_height"] > 4 * 2 * R and math.isfinite(o["time_to_rest"])
-    # 150 spheres in a cylinder of 80 mm: the settled solid fraction is a loose random packing
-    assert 0.25 < o["packing_fraction_before_lift"] < 0.62
-    assert o["count"] == 150 and res.info["n_spheres"] == 150
+    piles = [run(0.5, 0.3, out_dir=tmp_path if seed == 0 else None, seed=seed, **CONE) for seed in range(4)]
+    for res in piles:
+        o = res.observables
+        assert 20.0 < o["angle_positions_deg"] < 40.0 and 20.0 < o["angle_image_deg"] < 40.0
+        assert o["angle_difference_deg"] == pytest.approx(o["angle_image_deg"] - o["angle_positions_deg"])
+        assert o["pile_height"] > 3 * 2 * R and math.isfinite(o["time_to_rest"])
+        # settled in a cylinder of six diameters: a loose random packing
+        assert 0.25 < o["packing_fraction_before_lift"] < 0.62
+        assert o["count"] == 300 and res.info["n_spheres"] == 300
+        # the photo measure reads the outline of the view the positions fit takes at azimuth 0: on 30 seeds the two
+        # differed by -0.8 +- 1.2 deg (mean +- SD; one at -5.2 deg, where the two fits split apex and toe differently)
+        assert abs(o["angle_image_deg"] - _same_view(res)) < 6.0
+    assert np.mean([r.observables["angle_image_deg"] - _same_view(r) for r in piles]) == pytest.approx(0.0, abs=2.5)
     # the rendered pile, the repose-image overlay of (b) and the profile overlay of (a), per repeat
     for name in ("pile_0000.png", "overlay_0000.png", "profile_0000.png"):
         with Image.open(tmp_path / "images" / name) as im:

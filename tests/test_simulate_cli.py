@@ -87,6 +87,12 @@ def test_unknown_scene_and_missing_pieces_are_input_errors(tmp_path, cli, inputs
     assert r.exit_code == 3 and "--clump" in r.stderr
 
 
+# a column of 300 spheres in a cylinder of six diameters collapses into a cone with both flanks on every seed tried
+# (tests/test_scene_repose.py); a 60-sphere mound had a flank fit fail on some realisations
+CONE = ("--set", "cylinder_diameter=0.06", "--set", "cylinder_height=0.3", "--set", "count=300",
+        "--set", "image_width=640", "--set", "image_height=480", "--set", "pile_time_max=2.0")
+
+
 def test_simulate_repose_writes_both_angles_and_the_rendered_pile(tmp_path, cli, inputs):
     from gingercal.scenes.render import read_render_metadata
 
@@ -94,12 +100,11 @@ def test_simulate_repose_writes_both_angles_and_the_rendered_pile(tmp_path, cli,
     _, mats = inputs
     out = tmp_path / "pile"
     r = cli("simulate", "repose", "--clump", clump, "--materials", mats, "--repeats", "1", "--out", out,
-            "--set", "cylinder_diameter=0.06", "--set", "cylinder_height=0.1", "--set", "count=60",
-            "--set", "image_width=640", "--set", "image_height=480", "--set", "pile_time_max=1.5")
+            *CONE)
     assert r.exit_code == 0, r.stdout + r.stderr
     doc = read_json(out / "result.json", expected_format="gingercal.simulation")
     o = doc["repeats"][0]["observables"]
-    assert o["count"] <= 60 and o["pile_height"] > 0.01
+    assert o["count"] <= 300 and o["pile_height"] > 0.03
     assert o["angle_positions_deg"] is not None and o["angle_image_deg"] is not None
     meta = read_render_metadata(out / "images" / "pile_0000.png")
     assert meta["px_per_mm"] > 0
@@ -107,8 +112,7 @@ def test_simulate_repose_writes_both_angles_and_the_rendered_pile(tmp_path, cli,
     # an interrupted repeat: the settled fill was checkpointed, the repeat file is missing
     (out / "repeats" / "repeat_0000.json").unlink()
     r = cli("simulate", "repose", "--clump", clump, "--materials", mats, "--repeats", "1", "--out", out,
-            "--set", "cylinder_diameter=0.06", "--set", "cylinder_height=0.1", "--set", "count=60",
-            "--set", "image_width=640", "--set", "image_height=480", "--set", "pile_time_max=1.5")
+            *CONE)
     assert r.exit_code == 0, r.stdout + r.stderr
     again = read_json(out / "result.json")["repeats"][0]
     assert "resumed from the checkpoint after the fill" in again["flags"]
