@@ -331,6 +331,37 @@ def test_free_rotation_matches_numpy_matrix_splitting(seed):
     assert np.allclose(quat_mat(qk) @ Lk, quat_mat(q) @ L, atol=1e-13)
 
 
+@pytest.mark.parametrize("half_angle", [0.0, 1e-7, 1.4e-3, 0.0099, 0.0101, 0.3, 2.5])
+def test_isotropic_rotation_is_the_exact_rotation_on_both_sides_of_the_series(half_angle):
+    # below a half angle of 0.01 cos and sin(x)/x come from their Taylor series: the same rotation
+    # as cos/sin to round-off; |q| stays within the renormalisation bound over many steps
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    inertia, h = 2.0e-6, 1.0e-4
+    w = 2.0 * half_angle / h
+    L = w * inertia * axis
+    out = rotation.free_rotation(*q, *L, inertia, inertia, inertia, h)
+    x = half_angle
+    dq = np.array([math.cos(x), *(math.sin(x) * axis)])  # q ⊗ (cos x, sin x ω̂)
+    w0, v0 = q[0], q[1:]
+    expect = np.array([w0 * dq[0] - v0 @ dq[1:], *(w0 * dq[1:] + dq[0] * v0 + np.cross(v0, dq[1:]))])
+    assert np.allclose(out[:4], expect, rtol=0, atol=1e-15)  # a few ulp
+    assert np.array_equal(out[4:], L)
+    qq = np.array(out[:4])
+    for _ in range(2000):
+        qq = np.array(rotation.free_rotation(*qq, *L, inertia, inertia, inertia, h)[:4])
+    assert abs(qq @ qq - 1.0) <= 1e-14 + 4e-16
+
+
+def test_cos_sin_series_gives_cos_and_sin_to_round_off():
+    for x in (0.0, 1e-9, -3e-4, 1.4e-3, -0.0099, 0.00999999, 0.01, -0.5, 2.0):
+        c, s = rotation.cos_sin(x)
+        assert c == pytest.approx(math.cos(x), rel=3e-16, abs=0) and s == pytest.approx(math.sin(x), rel=3e-16, abs=1e-300)
+
+
 def test_quaternion_rotation_matches_matrix():
     rng = np.random.default_rng(9)
     for _ in range(20):

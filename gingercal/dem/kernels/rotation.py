@@ -36,15 +36,35 @@ def quat_rotate_inv(q0, q1, q2, q3, vx, vy, vz):
     return quat_rotate(q0, -q1, -q2, -q3, vx, vy, vz)
 
 
+#: Below this |angle| (rad) :func:`cos_sinc` uses the Taylor series of cos x and sin(x)/x to x^6: the first
+#: terms left out are below 3e-21 relative, so the values are those of math.cos and math.sin to round-off.
+SMALL_ANGLE = 1e-2
+
+
+@njit(**NJIT)
+def cos_sinc(x):
+    """(cos x, sin(x) / x); by their Taylor series below |x| = SMALL_ANGLE (a step's rotation angles are ~1e-3)."""
+    if abs(x) < SMALL_ANGLE:
+        x2 = x * x
+        return (1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0))),
+                1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0))))
+    return math.cos(x), math.sin(x) / x
+
+
+@njit(**NJIT)
+def cos_sin(x):
+    """(cos x, sin x), the series of :func:`cos_sinc` below |x| = SMALL_ANGLE."""
+    c, sc = cos_sinc(x)
+    return c, x * sc
+
+
 @njit(**NJIT)
 def _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, k, phi):
     # Rotate the body by phi about its own axis k: q <- q ⊗ (cos phi/2, sin phi/2 e_k),
     # and the body-frame momentum by the inverse rotation, L <- R_k(phi)^T L.
     # (Scalars in, tuple out: array arguments to inner functions cost a reference count each.)
-    c = math.cos(0.5 * phi)
-    s = math.sin(0.5 * phi)
-    cp = math.cos(phi)
-    sp = math.sin(phi)
+    c, s = cos_sin(0.5 * phi)
+    cp, sp = cos_sin(phi)
     if k == 0:
         return (q0 * c - q1 * s, q1 * c + q0 * s, q2 * c + q3 * s, q3 * c - q2 * s,
                 L0, cp * L1 + sp * L2, -sp * L1 + cp * L2)
@@ -61,8 +81,10 @@ def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
     w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if w == 0.0:
         return q0, q1, q2, q3
-    c = math.cos(0.5 * h * w)
-    s = math.sin(0.5 * h * w) / w
+    # the half angle x = |ω| h / 2 of a step is small (1.4e-3 at most in a settling S2 pile), and
+    # sin(x) / |ω| = (h / 2) sin(x) / x: the series, no division (docs/engine.md)
+    c, sc = cos_sinc(0.5 * h * w)
+    s = 0.5 * h * sc
     b1 = s * w0
     b2 = s * w1
     b3 = s * w2
@@ -93,12 +115,17 @@ def free_rotation(q0, q1, q2, q3, L0, L1, L2, I0, I1, I2, h):
     """
     if I0 == I1 and I1 == I2:
         # isotropic body (a sphere): the free flow is one exact rotation about the constant ω
-        q0, q1, q2, q3 = _isotropic_rotation(q0, q1, q2, q3, L0 / I0, L1 / I0, L2 / I0, h)
+        iI = 1.0 / I0
+        q0, q1, q2, q3 = _isotropic_rotation(q0, q1, q2, q3, L0 * iI, L1 * iI, L2 * iI, h)
     else:
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 2, 0.5 * h * L2 / I2)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 1, 0.5 * h * L1 / I1)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 0, h * L0 / I0)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 1, 0.5 * h * L1 / I1)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 2, 0.5 * h * L2 / I2)
-    nrm = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    return q0 / nrm, q1 / nrm, q2 / nrm, q3 / nrm, L0, L1, L2
+    n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    if abs(n2 - 1.0) <= 1e-14:
+        # |q| within 5e-15 of 1: leave it (the square root and division were a fifth of a sphere's step)
+        return q0, q1, q2, q3, L0, L1, L2
+    inv = 1.0 / math.sqrt(n2)  # one division, not four
+    return q0 * inv, q1 * inv, q2 * inv, q3 * inv, L0, L1, L2
