@@ -87,7 +87,7 @@ def test_study_file_errors_name_the_key(tmp_path, cli):
         "repeats": text.replace("spread = false", "spread = false\nrepeats = 2", 1),
     }
     expect = {"typo": "repeatz", "role": "'test'", "observable": "bounce", "file": "does not exist", "data": "values",
-              "statistic": "'mode', expected mean or median", "median": "needs the repeats",
+              "statistic": "'mode', expected mean, median or fraction", "median": "needs the repeats",
               "repeats": r"'drop_150'.repeats \(simulation repeats\) must be an integer >= 3"}
     for k, t in cases.items():
         p = tmp_path / f"{k}.toml"
@@ -125,6 +125,44 @@ def test_median_statistic_reads_writes_and_has_a_bootstrap_error(tmp_path, cli):
     y = np.concatenate([np.full(11, 1e-3), [0.1]])
     st = A.repeat_stats(y, np.random.default_rng(5))
     assert st["median"] == pytest.approx(1e-3) and st["mean"] > 8e-3
+
+
+def test_fraction_statistic_counts_the_repeats_beyond_its_threshold(tmp_path, cli):
+    from gingercal.diagnose.run import _measured_stats, _sim_vectors, _stat_defs
+
+    text = drop_template(tmp_path, cli) and (tmp_path / "t.toml").read_text()
+    vals = ", ".join(str(0.001 * k) for k in range(1, 31))
+    values = 'data = {{ values = [{}] }}'.format(vals)
+    p = tmp_path / "f.toml"
+    p.write_text(text.replace("spread = false", 'spread = false\nstatistic = "fraction"\nthreshold = 0.0205', 1)
+                 .replace("data = { mean = 0.05, sd = 0.002, n = 30 }", values, 1))
+    s = read_study(p)
+    o = s.observations[0]
+    assert (o.statistic, o.threshold) == ("fraction", 0.0205)
+    again = read_study(write_study(tmp_path / "again.toml", s)).observations[0]
+    assert (again.statistic, again.threshold) == ("fraction", 0.0205)
+    defs = _stat_defs(s)
+    assert defs[0].label == "drop_150 (fraction > 0.0205 m)" and defs[0].location
+    st = _measured_stats(o, np.random.default_rng(0))
+    assert st["fraction"] == pytest.approx(10 / 30)  # 0.021 ... 0.030
+    assert st["se_fraction"] == pytest.approx(((12 / 34) * (22 / 34) / 34) ** 0.5)  # Agresti-Coull
+    # all on one side: the fraction is 1, its SE still that of 30 binomial repeats
+    f, se = A.fraction_beyond(np.full(30, 0.5), 0.1)
+    assert f == 1.0 and se == pytest.approx(((32 / 34) * (2 / 34) / 34) ** 0.5)
+    # with measurement noise, what the noisy bench would count: a repeat at the threshold counts half
+    assert A.fraction_beyond(np.array([0.1, 0.1]), 0.1, noise=0.01)[0] == pytest.approx(0.5)
+    assert A.fraction_beyond(np.array([0.0, 1.0]), 0.1, noise=0.01)[0] == pytest.approx(0.5)
+    y, se, _ = _sim_vectors(defs, {"drop_150": np.linspace(0.001, 0.03, 30), "drop_500": np.ones(3),
+                                   "drop_30": np.ones(3)}, np.random.default_rng(1), {"drop_150": 0.0})
+    assert y[0] == pytest.approx(10 / 30) and y[1] == 1.0
+    # a threshold without the fraction, a fraction without threshold or without the repeats: one clear line each
+    for cut, msg in ((('threshold = 0.0205\n', ''), "needs threshold"), (('statistic = "fraction"\n', ''),
+                     "only read with statistic"), ((values, "data = { mean = 0.05, sd = 0.002, n = 30 }"),
+                                                   "needs the repeats")):
+        q = tmp_path / "bad.toml"
+        q.write_text(p.read_text().replace(*cut, 1))
+        with pytest.raises((FileFormatError, InputError), match=msg):
+            read_study(q)
 
 
 def test_an_observation_can_have_repeats_of_its_own(tmp_path, cli):
@@ -330,6 +368,25 @@ def test_located_reduction_counts_the_gap_where_it_is_and_what_the_candidate_bre
     assert _reduction(broke, before, where) == pytest.approx(1 - ((0.09 + 9.0) / (18.49 + 0.01)) ** 0.5)
     assert not _located(after, np.array([1.0, 1.0, -2.0, 0.5, 9.0]), hold).any()  # nothing located: NaN
     assert np.isnan(_reduction(after, before, _located(after, np.array([1.0, 1.0, -2.0, 0.5, 9.0]), hold)))
+
+
+def test_a_gap_limited_by_simulation_noise_is_named_with_the_repeats_that_would_match_the_bench():
+    from types import SimpleNamespace
+
+    from gingercal.diagnose.run import _noise_limited
+
+    study = SimpleNamespace(observations=[SimpleNamespace(name="roll"), SimpleNamespace(name="tilt")],
+                            observation_repeats=(30, 12))
+    rows = [{"statistic": "roll (median)", "observation": "roll", "kind": "median", "measured_se": 0.0009,
+             "simulated_se": 0.006},
+            {"statistic": "roll (SD)", "observation": "roll", "kind": "sd", "measured_se": 0.001, "simulated_se": 0.01},
+            {"statistic": "tilt", "observation": "tilt", "kind": "mean", "measured_se": 0.3, "simulated_se": 0.5}]
+    (r,) = _noise_limited(rows, study)  # the SD localises only; the tilt's 1.7x is within the bound of 2
+    assert r["statistic"] == "roll (median)" and r["repeats"] == 30
+    assert r["se_ratio"] == pytest.approx(6.0 / 0.9)
+    assert r["repeats_to_match"] == 1340  # 30 x (6 / 0.9)^2 = 1333, to the next 10
+    assert _noise_limited([dict(rows[2], simulated_se=float("nan"))], study) == []
+
 
 @pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")

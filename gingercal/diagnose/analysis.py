@@ -27,25 +27,52 @@ DCHI2_95 = stats.chi2.ppf(0.95, 1)
 
 @dataclass(frozen=True)
 class StatDef:
-    """Statistic ``kind`` ('mean', 'median' or 'sd') of observation ``obs``."""
+    """Statistic ``kind`` ('mean', 'median', 'fraction' (of repeats beyond ``threshold``) or 'sd') of observation
+    ``obs``."""
 
     obs: str
     kind: str
     role: str
     unit: str
+    threshold: float | None = None
 
     @property
     def location(self) -> bool:
-        """The observation's location statistic (mean or median), which the gap test decides on."""
+        """The observation's location statistic (mean, median or fraction), which the gap test decides on."""
         return self.kind != "sd"
 
     @property
     def label(self) -> str:
+        if self.kind == "fraction":
+            return f"{self.obs} (fraction > {self.threshold:g} {self.unit})"
         return self.obs if self.kind == "mean" else f"{self.obs} ({'SD' if self.kind == 'sd' else self.kind})"
 
 
-def repeat_stats(values: np.ndarray, rng: np.random.Generator, b: int = STAT_BOOTSTRAP) -> dict[str, float]:
-    """Mean, median, SD and their standard errors (SD/√n; bootstrap for the median and the SD) of the finite ``values``."""
+def fraction_beyond(values: np.ndarray, threshold: float, noise: float = 0.0) -> tuple[float, float]:
+    """The fraction of the finite ``values`` beyond ``threshold`` and its standard error.
+
+    The SE is the Agresti-Coull one, sqrt(p~ (1 - p~) / (n + 4)) with p~ = (k + 2) / (n + 4): never zero, so
+    a sample all on one side still carries its binomial uncertainty.  With measurement ``noise`` (SD, the
+    observable's unit) each value counts with the probability that the bench would have seen it beyond the
+    threshold, Φ((v - threshold) / noise): the fraction a noisy bench measures of these repeats.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    n = v.size
+    if n == 0:
+        return math.nan, math.nan
+    k = float(stats.norm.cdf((v - threshold) / noise).sum()) if noise > 0 else float(np.count_nonzero(v > threshold))
+    pt = (k + 2.0) / (n + 4.0)
+    return k / n, math.sqrt(pt * (1.0 - pt) / (n + 4.0))
+
+
+def repeat_stats(values: np.ndarray, rng: np.random.Generator, b: int = STAT_BOOTSTRAP,
+                 threshold: float | None = None, noise: float = 0.0) -> dict[str, float]:
+    """Mean, median, SD and their standard errors (SD/√n; bootstrap for the median and the SD) of the finite ``values``;
+    with a ``threshold``, also the fraction beyond it (:func:`fraction_beyond`, with the measurement ``noise``)."""
+    if threshold is not None:
+        f, se_f = fraction_beyond(values, threshold, noise)
+        return repeat_stats(values, rng, b) | {"fraction": f, "se_fraction": se_f}
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     n = v.size
@@ -442,5 +469,4 @@ def localise(measured: np.ndarray, simulated: np.ndarray, rng: np.random.Generat
 
 
 __all__ = ["Bootstrap", "Fit", "GapTest", "Linearisation", "StatDef", "Surface", "bootstrap_ranking", "chi2_p",
-           "fit_candidate", "gap_test",
-           "localise", "repeat_stats", "score", "stat_vector", "summary_stats"]
+           "fit_candidate", "fraction_beyond", "gap_test", "localise", "repeat_stats", "score", "stat_vector", "summary_stats"]

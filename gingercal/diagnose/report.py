@@ -146,9 +146,10 @@ def markdown(diag, study) -> str:
           "| statistic | role | measured (95 % CI) | simulated (95 % CI) | gap | gap % | z | z_meas | share |",
           "|---|---|---|---|---|---|---|---|---|"]
     for r in doc["gap_budget"]:
+        unit = "" if r["kind"] == "fraction" else r["unit"]  # a fraction of repeats has no unit
         L.append(f"| {r['statistic']} | {r['role']} | {_f(r['measured'])} ({_f(r['measured_ci95'][0])}, "
                  f"{_f(r['measured_ci95'][1])}) | {_f(r['simulated'])} ({_f(r['simulated_ci95'][0])}, "
-                 f"{_f(r['simulated_ci95'][1])}) | {_f(r['gap'])} {r['unit']} | {_f(r['gap_pct'], 3)} | "
+                 f"{_f(r['simulated_ci95'][1])}) | {_f(r['gap'])} {unit} | {_f(r['gap_pct'], 3)} | "
                  f"{_f(r['z'], 3)} | {_f(r['z_measured'], 3)} | {_f(r['share'], 2)} |")
     loc = [r for r in doc["gap_budget"] if r.get("distribution")]
     if loc:
@@ -163,7 +164,7 @@ def markdown(diag, study) -> str:
     b = doc["baseline"]
     g = doc["gap_test"]
     pr = "; ".join(f"{n} SD {_f(x['sd'], 3)} ({x['source']})" for n, x in doc["prior"].items())
-    L += ["", "**The gap test** (on the {n} observed means, medians where the study says so; the SD statistics localise, they do not decide), after "
+    L += ["", "**The gap test** (on the {n} observed means, medians or fractions where the study says so; the SD statistics localise, they do not decide), after "
               "re-fitting {refit} under their calibration prior ({pr}): the likelihood ratio of the best candidate, "
               "{best}: Δχ² = {d} against χ²₁, Bonferroni over {m} candidates, p = {plrt}; the re-fitted baseline's "
               "χ² = {c} on {n} degrees of freedom, p = {pfit}. The gap's p = 2 · min of the two = {p}."

@@ -185,7 +185,9 @@ def make_plan(study: Study, options: DiagnoseOptions, available: Sequence[str], 
 
 def _measured_stats(o: Observation, rng: np.random.Generator) -> dict[str, float]:
     m = o.measured
-    return A.repeat_stats(m.values, rng) if m.values is not None else A.summary_stats(m.mean, m.sd, m.n)
+    if m.values is None:
+        return A.summary_stats(m.mean, m.sd, m.n)
+    return A.repeat_stats(m.values, rng, threshold=o.threshold)
 
 
 def _stat_defs(study: Study) -> list[A.StatDef]:
@@ -194,7 +196,7 @@ def _stat_defs(study: Study) -> list[A.StatDef]:
     defs = []
     for o in study.observations:
         unit = get_scene(o.scene)[0].OBSERVABLES[o.observable][0]
-        defs.append(A.StatDef(o.name, o.statistic, o.role, unit))
+        defs.append(A.StatDef(o.name, o.statistic, o.role, unit, o.threshold))
         if o.compares_spread:
             defs.append(A.StatDef(o.name, "sd", o.role, unit))
     return defs
@@ -202,11 +204,13 @@ def _stat_defs(study: Study) -> list[A.StatDef]:
 
 def _sim_vectors(defs, values_by_obs: dict[str, np.ndarray], rng, noise: dict[str, float]) -> tuple[np.ndarray, np.ndarray, dict]:
     """Simulated statistics; the spread of an observation with stated measurement noise is that of the simulation
-    plus the noise (sqrt(SD² + noise²)), what the bench would have seen of it."""
+    plus the noise (sqrt(SD² + noise²)), and its fraction beyond a threshold the one the noisy bench would count:
+    what the bench would have seen of it."""
+    thresholds = {d.obs: d.threshold for d in defs if d.threshold is not None}
     per = {}
     for name, v in values_by_obs.items():
-        st = A.repeat_stats(v, rng)
         e = noise.get(name, 0.0)
+        st = A.repeat_stats(v, rng, threshold=thresholds.get(name), noise=e)
         if e > 0 and math.isfinite(st["sd"]):
             tot = math.sqrt(st["sd"] ** 2 + e ** 2)
             st = dict(st, sd=tot, se_sd=st["se_sd"] * st["sd"] / tot)
@@ -497,6 +501,15 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "(the re-fit is linear and held by its prior, it cannot close gaps this large). Calibrate the model "
             "against these tests by simulation first (gingercal calibrate ... --inverse) and diagnose the "
             "re-calibrated model; until then the ranking says which effect helps most, not which one is missing.")
+    noisy = _noise_limited(budget_rows, study)
+    if noisy:
+        doc["can_conclude"].append(
+            "Simulation noise, not the bench's, limits the gap of " + ", ".join(
+                f"{r['statistic']} (simulated SE {r['se_ratio']:.1f}x the measured at {r['repeats']} repeats; "
+                f"~{r['repeats_to_match']} would match it)" for r in noisy)
+            + ": its gap test and held-out reduction see the simulated noise. Raise that observation's repeats "
+            "(repeats = N in its [[observation]]; a cheap scene costs little).")
+        doc["noise_limited"] = noisy
     bad = [e for e, v in doc["verification"].items() if v["surrogate_error_max_abs_z"] > 3]
     if bad:
         doc["can_conclude"].append(
@@ -659,6 +672,25 @@ def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured
             row["distribution"] = A.localise(o.measured.values, res[("baseline", o.name)], rng)
         rows.append(row)
     return rows
+
+
+#: Simulated SE over measured SE beyond which a location statistic's gap is limited by simulation noise.
+NOISE_LIMITED_RATIO = 2.0
+
+
+def _noise_limited(budget_rows: list[dict], study, ratio: float = NOISE_LIMITED_RATIO) -> list[dict]:
+    """The location statistics whose simulated standard error exceeds ``ratio`` × the measured one, with the
+    repeats that would bring it level (SE falls as 1/√n): n × (SE_sim / SE_meas)², rounded up to a multiple of 10."""
+    reps = dict(zip((o.name for o in study.observations), study.observation_repeats))
+    out = []
+    for r in budget_rows:
+        se_m, se_s = r["measured_se"], r["simulated_se"]
+        if r["kind"] == "sd" or not (se_m > 0 and math.isfinite(se_s)) or se_s <= ratio * se_m:
+            continue
+        n = int(reps[r["observation"]])
+        out.append({"statistic": r["statistic"], "observation": r["observation"], "se_ratio": se_s / se_m,
+                    "repeats": n, "repeats_to_match": int(10 * math.ceil(n * (se_s / se_m) ** 2 / 10))})
+    return out
 
 
 def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, names, ev, rng) -> list[dict]:

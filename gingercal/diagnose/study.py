@@ -33,8 +33,9 @@ UNIT_SUFFIXES = {"_mm": 1.0e-3, "_m": 1.0, "_deg": 1.0, "_s": 1.0}
 _TOP = {"format", "format_version", "title", "materials", "clump", "population", "mesh", "mesh_units", "wall",
         "engine", "simulation", "observation"}
 _SIM = {"repeats", "seed", "refit", "refit_prior", "refit_ci95", "reference_speed"}
-_OBS = {"name", "scene", "observable", "role", "spread", "statistic", "repeats", "options", "data", "note"}
-STATISTICS = ("mean", "median")
+_OBS = {"name", "scene", "observable", "role", "spread", "statistic", "threshold", "repeats", "options", "data",
+        "note"}
+STATISTICS = ("mean", "median", "fraction")
 _DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd"}
 
 
@@ -88,11 +89,15 @@ class Observation:
     measured : Measured
     spread : bool
         Also compare the spread (SD over the repeats), not only the mean.
-    statistic : {"mean", "median"}
+    statistic : {"mean", "median", "fraction"}
         The location statistic compared (and re-fitted, and tested for a gap).  The median, for a
         quantity whose repeats are mostly small with a few large ones (a roll where most pieces stop
-        and one in ten rolls away), follows the typical repeat instead of the rare one; it needs the
-        repeats, not a published summary.
+        and one in ten rolls away), follows the typical repeat instead of the rare one.  The fraction
+        of repeats beyond ``threshold``, for an outcome of two kinds (a piece stops or rolls away):
+        near an even split the median jumps from one kind to the other, the fraction moves smoothly.
+        Both need the repeats, not a published summary.
+    threshold : float or None
+        The fraction's threshold, in the observable's SI unit (only with ``statistic = "fraction"``).
     repeats : int or None
         Simulation repeats of this observation per model point (None: the study's).  A cheap test whose
         repeats scatter widely (a lying drop, a roll) buys a tighter simulated mean with more repeats than a
@@ -109,6 +114,7 @@ class Observation:
     note: str = ""
     statistic: str = "mean"
     repeats: int | None = None
+    threshold: float | None = None
 
     @property
     def compares_spread(self) -> bool:
@@ -204,6 +210,8 @@ class Study:
                                  "spread": o.spread}
             if o.statistic != "mean":
                 d["statistic"] = o.statistic
+            if o.threshold is not None:
+                d["threshold"] = o.threshold
             if o.repeats is not None:
                 d["repeats"] = o.repeats
             if o.note:
@@ -416,16 +424,25 @@ def read_study(path: str | os.PathLike) -> Study:
             raise _fail(path, f"{where}.spread must be true or false")
         statistic = o.get("statistic", "mean")
         if statistic not in STATISTICS:
-            raise _fail(path, f"{where}.statistic is {statistic!r}, expected mean or median")
+            raise _fail(path, f"{where}.statistic is {statistic!r}, expected mean, median or fraction")
+        threshold = o.get("threshold")
+        if statistic == "fraction":
+            if threshold is None:
+                raise _fail(path, f"{where}: statistic = \"fraction\" needs threshold = X (the observable's SI unit): "
+                                  "the fraction of repeats beyond X is compared")
+            threshold = _number(path, f"{where}.threshold", threshold)
+        elif threshold is not None:
+            raise _fail(path, f"{where}.threshold is only read with statistic = \"fraction\"; remove it or set the "
+                              "statistic")
         obs_repeats = o.get("repeats")
         if obs_repeats is not None:
             obs_repeats = _integer(path, f"{where}.repeats (simulation repeats)", obs_repeats, 3)
         measured = _measured(path, f"{where}.data", o.get("data"))
-        if statistic == "median" and measured.values is None:
-            raise _fail(path, f"{where}: statistic = \"median\" needs the repeats (data.values or data.csv), not a "
-                              "published mean and SD")
+        if statistic != "mean" and measured.values is None:
+            raise _fail(path, f"{where}: statistic = \"{statistic}\" needs the repeats (data.values or data.csv), not "
+                              "a published mean and SD")
         obs.append(Observation(name, scene, observable, role, dict(options), measured, spread, str(o.get("note", "")),
-                               statistic, obs_repeats))
+                               statistic, obs_repeats, threshold))
     return Study(path, str(doc.get("title", path.stem)), materials, clump, population, mesh, mesh_units, wall,
                  tuple(obs), int(repeats), int(seed), tuple(refit), prior, refit_ci95=refit_ci95, reference_speed=vref,
                  engine=dict(engine))
