@@ -50,7 +50,7 @@ STRENGTHS = {
     "cohesion": 2.0e4,
 }
 DEFAULT_CASES = [*STRENGTHS, "population=0.3", "cohesion=10000", "none:0", "none:1", "none:2", "none:3", "none:4",
-                 "rolling_convention"]
+                 "rolling_convention", "no_tension"]
 
 
 def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOptions, workers,
