@@ -68,8 +68,9 @@ def fraction_beyond(values: np.ndarray, threshold: float, noise: float = 0.0) ->
 
 def repeat_stats(values: np.ndarray, rng: np.random.Generator, b: int = STAT_BOOTSTRAP,
                  threshold: float | None = None, noise: float = 0.0) -> dict[str, float]:
-    """Mean, median, SD and their standard errors (SD/√n; bootstrap for the median and the SD) of the finite ``values``;
-    with a ``threshold``, also the fraction beyond it (:func:`fraction_beyond`, with the measurement ``noise``)."""
+    """Mean, median, SD and their standard errors (SD/√n; bootstrap for the median and the SD) of the finite
+    ``values``; with a ``threshold``, also the fraction beyond it (:func:`fraction_beyond`, with the measurement
+    ``noise``)."""
     if threshold is not None:
         f, se_f = fraction_beyond(values, threshold, noise)
         return repeat_stats(values, rng, b) | {"fraction": f, "se_fraction": se_f}
@@ -469,4 +470,5 @@ def localise(measured: np.ndarray, simulated: np.ndarray, rng: np.random.Generat
 
 
 __all__ = ["Bootstrap", "Fit", "GapTest", "Linearisation", "StatDef", "Surface", "bootstrap_ranking", "chi2_p",
-           "fit_candidate", "fraction_beyond", "gap_test", "localise", "repeat_stats", "score", "stat_vector", "summary_stats"]
+           "fit_candidate", "fraction_beyond", "gap_test", "localise", "repeat_stats", "score", "stat_vector",
+           "summary_stats"]
