@@ -53,7 +53,7 @@ def test_frictional_pile_stands_and_both_measures_agree(tmp_path):
         assert 0.25 < o["packing_fraction_before_lift"] < 0.62
         assert o["count"] == 300 and res.info["n_spheres"] == 300
         # the photo measure reads the outline of the view the positions fit takes at azimuth 0: on 30 seeds the two
-        # differed by -0.8 +- 1.2 deg (mean +- SD; one at -5.2 deg, where the two fits split apex and toe differently)
+        # differed by -0.9 +- 1.2 deg (mean +- SD; one at -5.2 deg, where the two fits split apex and toe differently)
         assert abs(o["angle_image_deg"] - _same_view(res)) < 6.0
     assert np.mean([r.observables["angle_image_deg"] - _same_view(r) for r in piles]) == pytest.approx(0.0, abs=2.5)
     # the rendered pile, the repose-image overlay of (b) and the profile overlay of (a), per repeat
