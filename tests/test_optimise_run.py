@@ -18,15 +18,13 @@ from gingercal.errors import InputError
 from gingercal.io.atomic import read_json
 from gingercal.io.design_csv import read_design_csv
 from gingercal.io.materials import read_materials
-from helpers import sphere_clump
+from helpers import REPOSE_CONE, scene_sets, sphere_clump
 
 
 
-# a column of 300 spheres of 5 mm in a cylinder of six diameters: ~2 s a run here, a cone with both flanks on every
-# seed tried (tests/test_scene_repose.py; a 100-sphere mound in 70 mm had a flank fit fail on some realisations)
-OPTS = {"cylinder_diameter": 0.06, "cylinder_height": 0.3, "count": 300, "image_width": 480, "image_height": 360,
-        "fill_time_max": 1.5, "pile_time_max": 2.0}
-SETS = [a for k, v in OPTS.items() for a in ("--set", f"{k}={v}")]
+# the cone of tests/helpers.py (both angle measures on any seed; ~2 s a run here), rendered at 480 x 360
+OPTS = REPOSE_CONE | {"image_width": 480, "image_height": 360, "fill_time_max": 1.5}
+SETS = scene_sets(OPTS)
 TARGETS = (("e1", "contacts.particle-particle", "restitution"), ("f3", "contacts.particle-particle", "sliding_friction"))
 
 

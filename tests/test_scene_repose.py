@@ -12,6 +12,7 @@ from gingercal.dem.settings import EngineSettings
 from gingercal.dem.state import ClumpTemplate
 from gingercal.scenes import repose
 from gingercal.scenes.base import pieces_from, repeat_rng, scene_materials
+from helpers import REPOSE_CONE
 
 GINGER = SolidSpec("ginger", 1094.7, 2.97e6, 0.46, 1.02e6)
 STEEL = SolidSpec("steel", 7850.0, 2.06e11, 0.30, 7.9e10)
@@ -26,13 +27,6 @@ def run(mu, mu_r, out_dir=None, seed=1, **kw):
                              EngineSettings(), repeat_rng(seed, 0), out_dir=out_dir)
 
 
-#: a column of 300 spheres in a cylinder of six diameters collapses into a cone 4-6 diameters high (~2 s a pile
-#: here): its flanks span enough columns for both fits on every one of 30 seeds tried.  A 150-sphere pile in an
-#: 80 mm cylinder is a mound 4 diameters high whose positions fit failed on 2 of 10 seeds ("the left flank has 5
-#: columns in the band") and whose two measures differed by up to 17 deg: a test on one such pile held by luck.
-CONE = {"cylinder_diameter": 0.06, "cylinder_height": 0.3, "count": 300, "pile_time_max": 2.0}
-
-
 def _same_view(res) -> float:
     """The positions fit's mean angle over its two flanks of azimuth 0, the rendered view's plane."""
     flanks = [f["angle_deg"] for f in res.info["positions_fit"]["flanks"] if f["azimuth_deg"] == 0.0]
@@ -43,7 +37,7 @@ def _same_view(res) -> float:
 def test_frictional_pile_stands_and_both_measures_agree(tmp_path):
     from PIL import Image
 
-    piles = [run(0.5, 0.3, out_dir=tmp_path if seed == 0 else None, seed=seed, **CONE) for seed in range(4)]
+    piles = [run(0.5, 0.3, out_dir=tmp_path if seed == 0 else None, seed=seed, **REPOSE_CONE) for seed in range(4)]
     for res in piles:
         o = res.observables
         assert 20.0 < o["angle_positions_deg"] < 40.0 and 20.0 < o["angle_image_deg"] < 40.0

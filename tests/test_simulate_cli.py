@@ -9,7 +9,7 @@ import pytest
 
 from gingercal.io.atomic import read_json
 from gingercal.io.provenance import sha256_file
-from helpers import sphere_clump
+from helpers import REPOSE_CONE, scene_sets, sphere_clump
 
 RHO = 1094.7
 
@@ -87,10 +87,8 @@ def test_unknown_scene_and_missing_pieces_are_input_errors(tmp_path, cli, inputs
     assert r.exit_code == 3 and "--clump" in r.stderr
 
 
-# a column of 300 spheres in a cylinder of six diameters collapses into a cone with both flanks on every seed tried
-# (tests/test_scene_repose.py); a 60-sphere mound had a flank fit fail on some realisations
-CONE = ("--set", "cylinder_diameter=0.06", "--set", "cylinder_height=0.3", "--set", "count=300",
-        "--set", "image_width=640", "--set", "image_height=480", "--set", "pile_time_max=2.0")
+# the cone of tests/helpers.py (both angle measures on any seed), rendered at 640 x 480
+CONE = scene_sets(REPOSE_CONE | {"image_width": 640, "image_height": 480})
 
 
 def test_simulate_repose_writes_both_angles_and_the_rendered_pile(tmp_path, cli, inputs):
