@@ -156,11 +156,12 @@ def test_fraction_statistic_counts_the_repeats_beyond_its_threshold(tmp_path, cl
                                    "drop_30": np.ones(3)}, np.random.default_rng(1), {"drop_150": 0.0})
     assert y[0] == pytest.approx(10 / 30) and y[1] == 1.0
     # a threshold without the fraction, a fraction without threshold or without the repeats: one clear line each
-    for cut, msg in ((('threshold = 0.0205\n', ''), "needs threshold"), (('statistic = "fraction"\n', ''),
-                     "only read with statistic"), ((values, "data = { mean = 0.05, sd = 0.002, n = 30 }"),
-                                                   "needs the repeats")):
+    cases = [("threshold = 0.0205\n", "", "needs threshold"),
+             ('statistic = "fraction"\n', "", "only read with statistic"),
+             (values, "data = { mean = 0.05, sd = 0.002, n = 30 }", "needs the repeats")]
+    for old, new, msg in cases:
         q = tmp_path / "bad.toml"
-        q.write_text(p.read_text().replace(*cut, 1))
+        q.write_text(p.read_text().replace(old, new, 1))
         with pytest.raises((FileFormatError, InputError), match=msg):
             read_study(q)
 
