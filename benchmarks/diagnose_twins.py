@@ -69,7 +69,7 @@ def run_case(case: str, out: Path, cache: Path, template: Path, opts: DiagnoseOp
     zmax = max(abs(r["z_measured"]) for r in doc["gap_budget"] if r["kind"] != "sd")
     ranks = [r["effect"] for r in doc["ranking"]]
     row = {"case": case, "effect": name, "strength": strength, "max_z_measured": zmax,
-           "verdict": doc["verdict"]["kind"], "p_gap": doc["gap_test"]["p"], "p_lrt": doc["gap_test"]["p_lrt"],
+           "verdict": doc["verdict"]["kind"], "pinned": doc["verdict"].get("pinned"), "p_gap": doc["gap_test"]["p"], "p_lrt": doc["gap_test"]["p_lrt"],
            "p_fit": doc["gap_test"]["p_fit"], "lrt_best": doc["gap_test"]["best"], "top": ranks[0] if ranks else None, "rank": None,
            "estimate": None, "ci95": None, "inside": None, "reduction_pred": None, "reduction_sim": None, "reduction_over_refit": None,
            "reduction_systematic": None, "reduction_systematic_lower95": None, "reduction_located": None,
@@ -130,7 +130,7 @@ def main() -> None:
         row = run_case(case.strip(), a.out, cache, template, opts, a.workers, a.bench_repeats)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    cols = ["case", "strength", "max_z_measured", "p_gap", "verdict", "top", "rank", "estimate", "ci95", "inside",
+    cols = ["case", "strength", "max_z_measured", "p_gap", "verdict", "pinned", "top", "rank", "estimate", "ci95", "inside",
             "reduction_pred", "reduction_sim", "reduction_systematic", "reduction_systematic_lower95", "reduction_located", "located", "reduction_over_refit", "p_best", "twin_s", "diagnose_s", "simulations", "reused"]
     print()
     print("| " + " | ".join(cols) + " |")

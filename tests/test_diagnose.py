@@ -389,6 +389,30 @@ def test_a_gap_limited_by_simulation_noise_is_named_with_the_repeats_that_would_
     assert _noise_limited([dict(rows[2], simulated_se=float("nan"))], study) == []
 
 
+def test_an_estimate_pinned_at_a_bound_of_its_range_explains_nothing():
+    from types import SimpleNamespace
+
+    from gingercal.diagnose.run import _estimate_at_bound, _verdict
+
+    roll, coh, res = LIBRARY["rolling_model"], LIBRARY["cohesion"], LIBRARY["resolution"]
+    assert _estimate_at_bound(roll, float(np.log(0.05))) == "lower"
+    assert _estimate_at_bound(roll, float(np.log(0.06))) is None  # 6 % of the log range inside
+    assert _estimate_at_bound(res, float(np.log(80.0))) == "upper"
+    assert _estimate_at_bound(coh, 0.0) is None  # the off value: the effect is absent, the gap test judges that
+    assert _estimate_at_bound(coh, 4.0e4) == "upper" and _estimate_at_bound(coh, None) is None
+    gt = SimpleNamespace(p=1e-6, best="rolling_model", delta={"rolling_model": 40.0}, p_lrt=1e-7, chi2_base=60.0,
+                         n=9, p_fit=1e-6)
+    best = {"effect": "rolling_model", "title": roll.title, "parameter": roll.parameter, "unit": roll.unit,
+            "estimate": 0.05, "ci95": [0.05, 0.06], "p_fit": 0.4, "p_score_positive": 1.0, "p_lrt": 1e-7,
+            "p_best": 0.99, "score": 30.0, "score_ci90": [20.0, 40.0], "holdout_gap_reduction": 0.76,
+            "estimate_at_bound": "lower"}
+    v = _verdict(True, gt, [best], 0.05, True)
+    assert v["kind"] == "no_candidate" and v["best_tried"] == "rolling_model" and v["pinned"] == "lower"
+    assert "lower bound" in v["text"]
+    v = _verdict(True, gt, [dict(best, estimate=0.07, estimate_at_bound=None)], 0.05, True)
+    assert v["kind"] == "explained" and v["effect"] == "rolling_model"
+
+
 @pytest.mark.slow
 @needs_engine("restitution_speed_exponent", "cohesion")
 def test_null_twin_reports_no_significant_gap(tmp_path, shared):

@@ -232,7 +232,7 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in [
            "template has neither their spread of sizes nor of aspect ratios, so the simulated spread of every test is "
            "too narrow and the shape-dependent means (how far a piece rolls, where it sticks on a tilt, how it "
            "rebounds) are those of one shape, not of the mix.", _population),
-    Effect("resolution", "Clump resolution / surface bumpiness", "spheres", "spheres per clump", 8.0, 80.0, None,
+    Effect("resolution", "Clump resolution / surface bumpiness", "spheres", "spheres per clump", 6.0, 80.0, None,
            "log", True,
            "A coarse clump is bumpy: the dimples between spheres act as extra rolling and sliding resistance, so a "
            "coarse model rolls too short and tilts too steep; a finer fill of the scan removes it.", _resolution),

@@ -446,7 +446,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             "effect": e, "title": eff.title, "score": scores[e], "score_ci90": list(ci), "p_best": p_best.get(e, math.nan),
             "p_score_positive": p_pos, "parameter": eff.parameter, "unit": eff.unit,
             "estimate": float(eff.from_fit(f.u)), "ci95": [float(eff.from_fit(f.u_ci[0])), float(eff.from_fit(f.u_ci[1]))],
-            "ci_at_bound": f.u_at_bound, "refit": {n: float(theta[n] + d) for n, d in zip(names, f.dtheta)},
+            "ci_at_bound": f.u_at_bound, "estimate_at_bound": _estimate_at_bound(eff, f.u),
+            "refit": {n: float(theta[n] + d) for n, d in zip(names, f.dtheta)},
             "chi2_calibration": f.chi2_cal, "chi2_holdout": f.chi2_hold, "chi2_all": f.chi2_all,
             "p_fit": gt.p_candidate_fit(e), "p_fit_all_statistics": A.chi2_p(f.chi2_all, dof - 1),
             "delta_chi2_means": gt.delta[e], "p_lrt": min(1.0, len(gt.delta) * A.chi2_p(gt.delta[e], 1)),
@@ -546,6 +547,15 @@ def _verdict(significant: bool, gt: A.GapTest, ranking: list, alpha: float, has_
                         f"leaves a fit p = {best['p_fit']:.3g} on the means, its own likelihood ratio p = "
                         f"{best['p_lrt']:.3g}, P(score > 0) = {best['p_score_positive']:.2f} and a held-out gap "
                         f"reduction of {_pct(best['holdout_gap_reduction'])}. The cause is outside the library."}
+    pinned = best.get("estimate_at_bound")
+    if pinned:
+        return {"kind": "no_candidate", "p_gap": p_gap, "best_tried": best["effect"], "pinned": pinned,
+                "text": f"A significant gap ({stat}) that no candidate explains within its range: the best-ranked, "
+                        f"{best['effect']}, fits only pinned at the {pinned} bound of its range ({best['parameter']} = "
+                        f"{best['estimate']:.4g} {best['unit']}; held-out gap reduction "
+                        f"{_pct(best['holdout_gap_reduction'])}). The data ask for more of it than its physical range "
+                        "gives, so it is a direction, not a cause: the cause is more likely outside the library (or "
+                        "this effect acts far beyond the range the library allows it)."}
     rivals = [r["effect"] for r in ranking[1:] if r["p_best"] >= 0.1 or
               (math.isfinite(r["score_ci90"][1]) and r["score_ci90"][1] >= best["score_ci90"][0] and r["score"] > 0
                and r["p_fit"] >= alpha)]
@@ -559,6 +569,24 @@ def _verdict(significant: bool, gt: A.GapTest, ranking: list, alpha: float, has_
                     f"{best['parameter']} = {best['estimate']:.4g} (95 % CI {best['ci95'][0]:.4g} to "
                     f"{best['ci95'][1]:.4g}), P(best) {best['p_best']:.2f}, held-out gap reduced by "
                     f"{_pct(best['holdout_gap_reduction'])}."}
+
+
+#: An estimate within this fraction of its effect's range (on the fitting scale) of a bound sits on it.
+PINNED_FRACTION = 0.005
+
+
+def _estimate_at_bound(eff, u: float | None) -> str | None:
+    """"lower" or "upper" when the fitted parameter ``u`` (fitting scale) sits on that bound of the effect's range,
+    unless the bound is the effect's off value (there the effect is simply absent, which the gap test judges)."""
+    if u is None or not math.isfinite(u):
+        return None
+    lo, hi = float(eff.to_fit(eff.lower)), float(eff.to_fit(eff.upper))
+    tol = PINNED_FRACTION * (hi - lo)
+    off = None if eff.off is None else float(eff.to_fit(eff.off))
+    for side, b in (("lower", lo), ("upper", hi)):
+        if abs(u - b) <= tol and (off is None or abs(off - b) > tol):
+            return side
+    return None
 
 
 def _reduction(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, systematic: bool = False) -> float:
@@ -751,6 +779,13 @@ def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior) 
                    "the effect moves and the re-fitted parameters do not would decide.")
     if verdict["kind"] == "ambiguous":
         out.append("The leading explanations fit these data equally well; run the discriminating test named below.")
+    if verdict.get("pinned"):
+        out.append(f"{verdict['best_tried']} closes the gap only at the {verdict['pinned']} bound of its range: its "
+                   "direction helps, its physics would have to be stretched past what the library allows. Before "
+                   "widening that range, add a held-out test where this effect and the suspected mechanism act "
+                   "differently" + (" (a rolling law: a piece rolling against a second piece, or in a rotating drum, "
+                                    "where the lever arm and own against relative spin differ)."
+                                    if verdict["best_tried"] == "rolling_model" else "."))
     return out
 
 
