@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import List, Optional
 
@@ -41,42 +42,61 @@ def _sets(values: List[str] | None) -> dict:
     return out
 
 
+# Options that `optimise run` and `optimise validate` share (an OptionInfo is only a default: one serves both).
+CLUMP = typer.Option(None, "--clump", help="One clump file (*.clump.json).")
+POPULATION = typer.Option(None, "--population", help="A population file.")
+WORKERS = typer.Option(None, "--workers", help="Local process pool size (default: CPU count; 0: in this process).")
+SCHEDULER = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786).")
+CLUSTER = typer.Option(None, "--cluster", help="local:N: start a local Dask cluster of N workers.")
+FLANK = typer.Option("pooled", "--flank", help="Repose response: pooled (both flanks), left or right.")
+MEASURE = typer.Option("image", "--measure", help="Repose response measured on the rendered view (image, as the lab's "
+                       "photo) or on the particle positions (positions: more robust for small piles).")
+SCENE_FILE = typer.Option(None, "--scene-file", help="Scene TOML: options and engine settings.")
+SET = typer.Option(None, "--set", help="Scene option KEY=VALUE (TOML literal), over the scene file.")
+RETRIES = typer.Option(2, "--retries", help="Extra attempts for a failed or lost run.")
+
+
+@contextmanager
+def batch_progress(label: str):
+    """A rich progress bar for a batch; yields the runner's progress callback that drives it."""
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err_console, transient=False) as bar:
+        job = bar.add_task(label, total=None)
+
+        def progress(folder: str, status: str, done: int, total: int) -> None:
+            bar.update(job, total=total, completed=done, description=f"{label} · {folder} {status}")
+            if status != "skipped":
+                bar.console.print(f"[{_STYLE.get(status, '')}]{folder}: {status}[/]")
+
+        yield progress
+
+
 def run(
     design: Path = typer.Argument(..., help="Design CSV from 'gingercal optimise design'."),
     out: Path = typer.Option(..., "--out", "-o", help="Batch folder: runs/<run>/, the filled design CSV, optimise_run.json."),
     materials: Path = typer.Option(..., "--materials", help="Base materials.toml; each run writes a copy with its row's values."),
     scene: Optional[str] = typer.Option(None, "--scene", help="Scene of 'gingercal simulate' (default repose, or the "
                                         "scene file's; repose: the angle is the response)."),
-    clump: Optional[Path] = typer.Option(None, "--clump", help="One clump file (*.clump.json)."),
-    population: Optional[Path] = typer.Option(None, "--population", help="A population file."),
+    clump: Optional[Path] = CLUMP,
+    population: Optional[Path] = POPULATION,
     map_: Optional[List[str]] = typer.Option(None, "--map", help="FACTOR=SECTION.PROPERTY, repeatable (defaults: e1, f3, f4 -> "
                                              "particle-particle restitution, sliding_friction, rolling_friction)."),
     replicates: int = typer.Option(1, "--replicates", help="Runs per design row, each with its own seed."),
     seed: int = typer.Option(0, "--seed", help="Base seed (run seed = seed + 1000 x replicate + std order)."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local process pool size (default: CPU count; 0: in this process)."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786)."),
-    cluster: Optional[str] = typer.Option(None, "--cluster", help="local:N: start a local Dask cluster of N workers."),
-    flank: str = typer.Option("pooled", "--flank", help="Repose response: pooled (both flanks), left or right."),
-    measure: str = typer.Option("image", "--measure", help="Repose response measured on the rendered view (image, "
-                                "as the lab's photo) or on the particle positions (positions: more robust for "
-                                "small piles)."),
+    workers: Optional[int] = WORKERS,
+    scheduler: Optional[str] = SCHEDULER,
+    cluster: Optional[str] = CLUSTER,
+    flank: str = FLANK,
+    measure: str = MEASURE,
     response: Optional[str] = typer.Option(None, "--response", help="Response column to fill (default: the design's one)."),
-    scene_file: Optional[Path] = typer.Option(None, "--scene-file", help="Scene TOML: options and engine settings."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help="Scene option KEY=VALUE (TOML literal), over the scene file."),
-    retries: int = typer.Option(2, "--retries", help="Extra attempts for a failed or lost run."),
+    scene_file: Optional[Path] = SCENE_FILE,
+    set_: Optional[List[str]] = SET,
+    retries: int = RETRIES,
     in_place: bool = typer.Option(False, "--in-place", help="Fill the design CSV itself instead of a copy in --out."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the gingercal.optimise_run summary here."),
 ) -> None:
     """Simulate every design row (with replicates) and fill the response column; a rerun skips finished runs."""
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=err_console, transient=False) as bar:
-        job = bar.add_task("optimise run", total=None)
-
-        def progress(folder: str, status: str, done: int, total: int) -> None:
-            bar.update(job, total=total, completed=done, description=f"optimise run · {folder} {status}")
-            if status != "skipped":
-                bar.console.print(f"[{_STYLE.get(status, '')}]{folder}: {status}[/]")
-
+    with batch_progress("optimise run") as progress:
         r = api.optimise_run(design, out, materials, scene=scene or (None if scene_file else "repose"), clump=clump, population=population,
                              mapping=_maps(map_), replicates=replicates, seed=seed, flank=flank,
                              measure=measure, response=response,

@@ -6,12 +6,12 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from gingercal import api
 from gingercal.cli.console import console, emit_json, err_console, fmt, note, table
 from gingercal.cli.optimise import optimise_app
-from gingercal.cli.optimise_run import _STYLE, _maps, _sets
+from gingercal.cli.optimise_run import (CLUMP, CLUSTER, FLANK, MEASURE, POPULATION, RETRIES, SCENE_FILE, SCHEDULER, SET,
+                                        WORKERS, _maps, _sets, batch_progress)
 from gingercal.errors import BatchError
 
 
@@ -24,36 +24,26 @@ def validate(
     out: Path = typer.Option(..., "--out", "-o", help="Folder: runs/<point>/, optimise_validate.json, validation.png."),
     materials: Path = typer.Option(..., "--materials", help="Base materials.toml (the one the design's runs used)."),
     scene: Optional[str] = typer.Option(None, "--scene", help="Scene of 'gingercal simulate' (default repose)."),
-    clump: Optional[Path] = typer.Option(None, "--clump", help="One clump file (*.clump.json)."),
-    population: Optional[Path] = typer.Option(None, "--population", help="A population file."),
+    clump: Optional[Path] = CLUMP,
+    population: Optional[Path] = POPULATION,
     map_: Optional[List[str]] = typer.Option(None, "--map", help="FACTOR=SECTION.PROPERTY, repeatable (as optimise run)."),
     replicates: int = typer.Option(3, "--replicates", help="Simulations per point, each with its own seed."),
     points: int = typer.Option(3, "--points", help="The recommended point plus POINTS−1 spread over the solution set."),
     seed: int = typer.Option(0, "--seed", help="Base seed (run seed = seed + 1000 x replicate + 500 + point)."),
     design_replicates: int = typer.Option(1, "--design-replicates", help="Replicates averaged into each design "
                                           "response (optimise run --replicates)."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local process pool size (default: CPU count; 0: in this process)."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (tcp://host:8786)."),
-    cluster: Optional[str] = typer.Option(None, "--cluster", help="local:N: start a local Dask cluster of N workers."),
-    flank: str = typer.Option("pooled", "--flank", help="Repose response: pooled (both flanks), left or right."),
-    measure: str = typer.Option("image", "--measure", help="Repose response measured on the rendered view (image, "
-                                "as the lab's photo) or on the particle positions (positions: more robust for "
-                                "small piles)."),
-    scene_file: Optional[Path] = typer.Option(None, "--scene-file", help="Scene TOML: options and engine settings."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help="Scene option KEY=VALUE (TOML literal), over the scene file."),
-    retries: int = typer.Option(2, "--retries", help="Extra attempts for a failed or lost run."),
+    workers: Optional[int] = WORKERS,
+    scheduler: Optional[str] = SCHEDULER,
+    cluster: Optional[str] = CLUSTER,
+    flank: str = FLANK,
+    measure: str = MEASURE,
+    scene_file: Optional[Path] = SCENE_FILE,
+    set_: Optional[List[str]] = SET,
+    retries: int = RETRIES,
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the gingercal.optimise_validate JSON here."),
 ) -> None:
     """Simulate the solution (recommended point and a spread of the solution set) and compare with the prediction."""
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=err_console, transient=False) as bar:
-        job = bar.add_task("optimise validate", total=None)
-
-        def progress(folder: str, status: str, done: int, total: int) -> None:
-            bar.update(job, total=total, completed=done, description=f"optimise validate · {folder} {status}")
-            if status != "skipped":
-                bar.console.print(f"[{_STYLE.get(status, '')}]{folder}: {status}[/]")
-
+    with batch_progress("optimise validate") as progress:
         r = api.optimise_validate(fit_json, out, materials, scene=scene or (None if scene_file else "repose"),
                                   clump=clump, population=population, mapping=_maps(map_), replicates=replicates,
                                   points=points, seed=seed, flank=flank, measure=measure, scene_file=scene_file,
