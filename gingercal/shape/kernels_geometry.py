@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from gingercal.dem.kernels.wall_geometry import triangle_closest
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
@@ -85,47 +86,14 @@ def _points_inside(points, tri, x0, y0, cell, nbx, nby, starts, items, out):
 
 @njit(**NJIT)
 def _point_triangle_dist2(px, py, pz, tri, t):
-    # Squared distance from a point to triangle t (Ericson, Real-Time Collision Detection, 5.1.5).
+    # squared distance from a point to triangle t (the walls' closest-point routine, Ericson 5.1.5)
     ax = tri[t, 0, 0]; ay = tri[t, 0, 1]; az = tri[t, 0, 2]
-    abx = tri[t, 1, 0] - ax; aby = tri[t, 1, 1] - ay; abz = tri[t, 1, 2] - az
-    acx = tri[t, 2, 0] - ax; acy = tri[t, 2, 1] - ay; acz = tri[t, 2, 2] - az
-    apx = px - ax; apy = py - ay; apz = pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    if d1 <= 0.0 and d2 <= 0.0:
-        return apx * apx + apy * apy + apz * apz
-    bpx = px - tri[t, 1, 0]; bpy = py - tri[t, 1, 1]; bpz = pz - tri[t, 1, 2]
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
-    if d3 >= 0.0 and d4 <= d3:
-        return bpx * bpx + bpy * bpy + bpz * bpz
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        v = d1 / (d1 - d3)
-        qx = apx - v * abx; qy = apy - v * aby; qz = apz - v * abz
-        return qx * qx + qy * qy + qz * qz
-    cpx = px - tri[t, 2, 0]; cpy = py - tri[t, 2, 1]; cpz = pz - tri[t, 2, 2]
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
-    if d6 >= 0.0 and d5 <= d6:
-        return cpx * cpx + cpy * cpy + cpz * cpz
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        w = d2 / (d2 - d6)
-        qx = apx - w * acx; qy = apy - w * acy; qz = apz - w * acz
-        return qx * qx + qy * qy + qz * qz
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        bcx = tri[t, 2, 0] - tri[t, 1, 0]; bcy = tri[t, 2, 1] - tri[t, 1, 1]; bcz = tri[t, 2, 2] - tri[t, 1, 2]
-        qx = bpx - w * bcx; qy = bpy - w * bcy; qz = bpz - w * bcz
-        return qx * qx + qy * qy + qz * qz
-    denom = 1.0 / (va + vb + vc)
-    v = vb * denom
-    w = vc * denom
-    qx = apx - abx * v - acx * w
-    qy = apy - aby * v - acy * w
-    qz = apz - abz * v - acz * w
+    bx = tri[t, 1, 0]; by = tri[t, 1, 1]; bz = tri[t, 1, 2]
+    cx = tri[t, 2, 0]; cy = tri[t, 2, 1]; cz = tri[t, 2, 2]
+    u, v, _ = triangle_closest(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz)
+    qx = ax + u * (bx - ax) + v * (cx - ax) - px
+    qy = ay + u * (by - ay) + v * (cy - ay) - py
+    qz = az + u * (bz - az) + v * (cz - az) - pz
     return qx * qx + qy * qy + qz * qz
 
 

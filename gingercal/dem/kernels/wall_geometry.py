@@ -99,41 +99,46 @@ def _cylinder(g, x0, x1, x2, r, margin):
 
 
 @njit(**NJIT, inline="always")
+def triangle_closest(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
+    """The point of triangle (a, b, c) closest to p: barycentric (u, v), q = a + u (b - a) + v (c - a), and its
+    feature (0 face, 1 edge, 2 vertex). Ericson, Real-Time Collision Detection (2005), section 5.1.5."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 0.0, 0.0, 2
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return 1.0, 0.0, 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        return d1 / (d1 - d3), 0.0, 1
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 1.0, 2
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        return 0.0, d2 / (d2 - d6), 1
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 1.0 - w, w, 1
+    den = 1.0 / (va + vb + vc)
+    return vb * den, vc * den, 0
+
+
+@njit(**NJIT, inline="always")
 def _triangle(g, x0, x1, x2, r, margin):
-    # Closest point on a triangle: Ericson, Real-Time Collision Detection (2005), section 5.1.5.
     ax, ay, az = g[0], g[1], g[2]
     abx, aby, abz = g[3] - ax, g[4] - ay, g[5] - az
     acx, acy, acz = g[6] - ax, g[7] - ay, g[8] - az
-    apx, apy, apz = x0 - ax, x1 - ay, x2 - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    feature = 0
-    if d1 <= 0.0 and d2 <= 0.0:
-        u, v, feature = 0.0, 0.0, 2
-    else:
-        bpx, bpy, bpz = x0 - g[3], x1 - g[4], x2 - g[5]
-        d3 = abx * bpx + aby * bpy + abz * bpz
-        d4 = acx * bpx + acy * bpy + acz * bpz
-        cpx, cpy, cpz = x0 - g[6], x1 - g[7], x2 - g[8]
-        d5 = abx * cpx + aby * cpy + abz * cpz
-        d6 = acx * cpx + acy * cpy + acz * cpz
-        vc = d1 * d4 - d3 * d2
-        vb = d5 * d2 - d1 * d6
-        va = d3 * d6 - d5 * d4
-        if d3 >= 0.0 and d4 <= d3:
-            u, v, feature = 1.0, 0.0, 2
-        elif d6 >= 0.0 and d5 <= d6:
-            u, v, feature = 0.0, 1.0, 2
-        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-            u, v, feature = d1 / (d1 - d3), 0.0, 1
-        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-            u, v, feature = 0.0, d2 / (d2 - d6), 1
-        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-            u, v, feature = 1.0 - w, w, 1
-        else:
-            den = 1.0 / (va + vb + vc)
-            u, v, feature = vb * den, vc * den, 0
+    u, v, feature = triangle_closest(ax, ay, az, g[3], g[4], g[5], g[6], g[7], g[8], x0, x1, x2)
     qx = ax + u * abx + v * acx
     qy = ay + u * aby + v * acy
     qz = az + u * abz + v * acz
