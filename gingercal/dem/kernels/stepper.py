@@ -46,6 +46,18 @@ OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
 _ONE_PASS = False
 
 
+@njit(**NJIT, inline="always")
+def _copy_rows(n, j, h, hr, out_j, out_h, out_hr, rolling_hist):
+    # the first n slots of a contact list (partner index, history, rolling history) into another's
+    for p in range(n):
+        out_j[p] = j[p]
+        for k in range(h.shape[1]):
+            out_h[p, k] = h[p, k]
+        if rolling_hist:
+            for k in range(3):
+                out_hr[p, k] = hr[p, k]
+
+
 @njit(**NJIT)
 def _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
                 old_wstart, old_wk, old_wht, old_whr, rolling_hist):
@@ -53,20 +65,8 @@ def _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, 
     for s in range(m + 1):
         old_start[s] = row_start[s]
         old_wstart[s] = wall_start[s]
-    for p in range(row_start[m]):
-        old_j[p] = pair_j[p]
-        for k in range(ht.shape[1]):
-            old_ht[p, k] = ht[p, k]
-        if rolling_hist:
-            for k in range(3):
-                old_hr[p, k] = hr[p, k]
-    for p in range(wall_start[m]):
-        old_wk[p] = wall_k[p]
-        for k in range(wht.shape[1]):
-            old_wht[p, k] = wht[p, k]
-        if rolling_hist:
-            for k in range(3):
-                old_whr[p, k] = whr[p, k]
+    _copy_rows(row_start[m], pair_j, ht, hr, old_j, old_ht, old_hr, rolling_hist)
+    _copy_rows(wall_start[m], wall_k, wht, whr, old_wk, old_wht, old_whr, rolling_hist)
 
 
 @njit(**NJIT)
