@@ -99,27 +99,28 @@ def _cylinder(g, x0, x1, x2, r, margin):
 
 
 @njit(**NJIT, inline="always")
+def _edge_dots(abx, aby, abz, acx, acy, acz, px, py, pz, vx, vy, vz):
+    # (ab · (p - v), ac · (p - v)): where p lies against vertex v along the two edges from a
+    wx, wy, wz = px - vx, py - vy, pz - vz
+    return abx * wx + aby * wy + abz * wz, acx * wx + acy * wy + acz * wz
+
+
+@njit(**NJIT, inline="always")
 def triangle_closest(ax, ay, az, bx, by, bz, cx, cy, cz, px, py, pz):
     """The point of triangle (a, b, c) closest to p: barycentric (u, v), q = a + u (b - a) + v (c - a), and its
     feature (0 face, 1 edge, 2 vertex). Ericson, Real-Time Collision Detection (2005), section 5.1.5."""
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
+    d1, d2 = _edge_dots(abx, aby, abz, acx, acy, acz, px, py, pz, ax, ay, az)
     if d1 <= 0.0 and d2 <= 0.0:
         return 0.0, 0.0, 2
-    bpx, bpy, bpz = px - bx, py - by, pz - bz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
+    d3, d4 = _edge_dots(abx, aby, abz, acx, acy, acz, px, py, pz, bx, by, bz)
     if d3 >= 0.0 and d4 <= d3:
         return 1.0, 0.0, 2
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         return d1 / (d1 - d3), 0.0, 1
-    cpx, cpy, cpz = px - cx, py - cy, pz - cz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
+    d5, d6 = _edge_dots(abx, aby, abz, acx, acy, acz, px, py, pz, cx, cy, cz)
     if d6 >= 0.0 and d5 <= d6:
         return 0.0, 1.0, 2
     vb = d5 * d2 - d1 * d6
