@@ -14,7 +14,8 @@ import pytest
 
 from gingercal.diagnose import analysis as A
 from gingercal.diagnose.effects import LIBRARY
-from gingercal.diagnose.run import DiagnoseOptions, diagnose, extra_test_menu, make_plan
+from gingercal.diagnose.run import (DECISIVE_Z, DiagnoseOptions, _deciding_line, diagnose, extra_test_menu, make_plan,
+                                    separation)
 from gingercal.diagnose.study import read_study, write_study
 from gingercal.diagnose.twin import make_twin
 from gingercal.errors import FileFormatError, InputError
@@ -272,10 +273,53 @@ def test_localise_finds_a_narrow_simulated_spread():
 def test_budget_drops_parts_in_order(tmp_path, cli):
     s = drop_template(tmp_path, cli)
     opts = DiagnoseOptions(effects=("speed_restitution", "population"), levels=4, budget=9 * 13)
-    plan = make_plan(s, opts, list(opts.effects), len(extra_test_menu(s)))
+    plan = make_plan(s, opts, list(opts.effects), sum(o.repeats or s.repeats for o in extra_test_menu(s)))
     assert plan.needed <= 117 and plan.dropped[0] == "extra tests"
     with pytest.raises(InputError, match="budget"):
         make_plan(s, dataclasses.replace(opts, budget=5), list(opts.effects), 0)
+
+
+def test_extra_tests_vary_every_prototype_and_say_what_they_keep(tmp_path, cli):
+    s = drop_template(tmp_path, cli)
+    lying = dataclasses.replace(s.observations[0], name="drop_900_lying", repeats=30,
+                                options={"drop_height": 0.9, "orientation": "lying"})
+    s = dataclasses.replace(s, observations=(*s.observations, lying))
+    menu = extra_test_menu(s)
+    titles = [o.note for o in menu]
+    assert len(set(titles)) == len(titles)
+    # the template's three drops share their conditions: one set of heights from them, one from the lying drop
+    assert sum(t.startswith("drop from 800 mm") for t in titles) == 2
+    by = {o.note: o for o in menu}
+    ly = by["drop from 800 mm (orientation lying)"]
+    assert ly.options == {"drop_height": 0.8, "orientation": "lying"} and ly.repeats == 30
+    kept = next(t for t in titles if t.startswith("drop from 800 mm") and "lying" not in t)
+    assert "max_time_after_impact 0.5" in kept and by[kept].repeats is None
+    assert all(o.role == "holdout" for o in menu)
+
+
+def test_separation_and_the_repeats_that_decide():
+    a = {"n": 30, "mean": 1.0, "se_mean": 0.1, "sd": 0.5, "se_sd": 0.08}
+    b = {"n": 30, "mean": 1.4, "se_mean": 0.1, "sd": 0.5, "se_sd": 0.08}
+    z, need = separation(a, b, 0.1, 30, "mean")
+    assert z == pytest.approx(0.4 / np.sqrt(0.03))
+    # every SE shrinks as 1/sqrt(n): at the repeats it names, the separation is exactly decisive
+    k = np.sqrt(30 / need)
+    assert 0.4 / np.sqrt(3 * (0.1 * k) ** 2) == pytest.approx(DECISIVE_Z)
+    assert separation(a, b, 0.08, 30, "sd") == (0.0, np.inf)
+
+
+def test_the_deciding_line_says_why_no_test_was_named():
+    plan = dataclasses.make_dataclass("P", ["extra_tests"])(True)
+    opts = DiagnoseOptions()
+    weak = {"test": "drop from 100 mm", "statistic": "sd", "separation_z": 1.5, "bench_repeats": 30,
+            "repeats_for_decisive": 120}
+    line = _deciding_line([weak], plan, opts, 3)
+    assert "no extra test of the menu tells them apart" in line and "about 120 repeats" in line
+    strong = dict(weak, separation_z=4.2)
+    assert "run the discriminating test named below: drop from 100 mm" in _deciding_line([strong], plan, opts, 3)
+    assert "--no-extra-tests" in _deciding_line([], plan, dataclasses.replace(opts, extra_tests=False), 3)
+    assert "raise --budget" in _deciding_line([], dataclasses.replace(plan, extra_tests=False), opts, 3)
+    assert "no test under other conditions" in _deciding_line([], plan, opts, 0)
 
 
 def test_every_effect_has_bounds_and_a_story():

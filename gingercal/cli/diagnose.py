@@ -72,7 +72,9 @@ def run_cmd(
         note(f"not examined: {why}")
     if doc["discriminating_tests"]:
         t = doc["discriminating_tests"][0]
-        note(f"the test that would decide: {t['test']} ({fmt(t['separation_z'])} SE apart)")
+        what = "mean" if t.get("statistic", "mean") == "mean" else "SD"
+        note(f"the test that would decide: {t['test']} ({fmt(t['separation_z'])} SE apart on its {what} at "
+             f"{t['bench_repeats']} bench repeats)")
     for c in doc["can_conclude"]:
         note(c)
     console.print(f"[bold]{doc['verdict']['text']}[/]", markup=True, highlight=False)

@@ -11,6 +11,10 @@ import numpy as np
 from gingercal.io.atomic import atomic_write_bytes, atomic_write_text, write_json
 
 
+def _stat_word(t: dict) -> str:
+    return "means" if t.get("statistic", "mean") == "mean" else "spreads (SD)"
+
+
 def _f(x: Any, digits: int = 4) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "n/a"
@@ -206,8 +210,14 @@ def markdown(diag, study) -> str:
         t = doc["discriminating_tests"][0]
         L += ["", "## The test that would decide", "",
               f"Of the extra tests simulated under the two leading explanations, **{t['test']}** separates them best: "
-              f"a 30-repeat bench test would see a difference of {_f(t['separation_z'], 3)} standard errors.", ""]
-        L += [f"- {r['test']}: {_f(r['separation_z'], 3)} SE" for r in doc["discriminating_tests"]]
+              f"a bench test of {t['bench_repeats']} repeats would see their {_stat_word(t)} differ by "
+              f"{_f(t['separation_z'], 3)} standard errors"
+              + (f" (about {t['repeats_for_decisive']} repeats, bench and simulation, for 3)."
+                 if t.get("repeats_for_decisive") else "."), "",
+              "| test | SE apart on the mean | on the SD | repeats for 3 SE |", "|---|---|---|---|"]
+        L += [f"| {r['test']} | {_f(r['separation_mean_z'], 3)} | {_f(r['separation_sd_z'], 3)} | "
+              f"{r['repeats_for_decisive'] if r.get('repeats_for_decisive') else '-'} |"
+              for r in doc["discriminating_tests"]]
     if doc["can_conclude"]:
         L += ["", "## What these data can and cannot show", ""] + [f"- {c}" for c in doc["can_conclude"]]
     c = doc["cost"]

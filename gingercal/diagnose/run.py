@@ -14,7 +14,8 @@ The steps (docs/diagnose.md):
 4. **Verification**: the leading candidates simulated at their fitted points: the gap after, in the
    observable's units, and the surrogate error (response surface vs simulation at the same point).
 5. **The discriminating test**: candidate extra tests simulated under the two leading explanations;
-   the one a 30-repeat bench test would separate best.
+   the one a bench test of the study's size would separate best, on its mean or its spread, and the
+   repeats a decisive (3 SE) separation needs.
 """
 
 from __future__ import annotations
@@ -114,40 +115,50 @@ class Plan:
 
 
 def extra_test_menu(study: Study) -> list[Observation]:
-    """Tests the study does not have that could tell explanations apart (same scenes, other conditions)."""
+    """Tests the study does not have that could tell explanations apart: each of the study's tests of a scene
+    under other conditions (a drop from another height, a tilt or roll the other way), every one of the scene's
+    observations taken as the prototype in turn, so that the conditions they carry (a lying release, a second
+    incline) combine with each variation.  Each is simulated with its prototype's repeats and judged at its
+    bench's size."""
     from gingercal.scenes.base import options_from_mapping
     from gingercal.scenes.runner import get_scene
 
-    def norm(scene: str, opts: dict) -> tuple:
-        return scene, tuple(sorted(dataclasses.asdict(options_from_mapping(get_scene(scene)[1], opts, scene)).items()))
+    def resolved(scene: str, opts: dict) -> dict:
+        return dataclasses.asdict(options_from_mapping(get_scene(scene)[1], opts, scene))
 
-    have = {norm(o.scene, o.options) for o in study.observations}
-    proto = {o.scene: o for o in study.observations}
-    menu: list[tuple[str, str, dict]] = []
-    if "drop" in proto:
-        for h in (0.1, 0.8, 1.2):
-            menu.append(("drop", f"drop from {h * 1000:.0f} mm", {"drop_height": h}))
-    if "tilt" in proto:
-        menu.append(("tilt", "tilt, long axis across the slope", {"long_axis": "across"}))
-        menu.append(("tilt", "tilt, long axis downhill", {"long_axis": "downhill"}))
-    if "roll" in proto:
-        menu.append(("roll", "roll on a 30 deg incline", {"incline_deg": 30.0}))
-        menu.append(("roll", "roll, long axis downhill", {"long_axis": "downhill"}))
-    if "repose" in proto:
-        menu.append(("repose", "pile lifted at 0.1 m/s", {"lift_speed": 0.1}))
+    def norm(scene: str, opts: dict) -> tuple:
+        return scene, tuple(sorted(resolved(scene, opts).items()))
+
+    variations = {
+        "drop": [(f"drop from {h * 1000:.0f} mm", {"drop_height": h}) for h in (0.1, 0.8, 1.2)],
+        "tilt": [("tilt, long axis across the slope", {"long_axis": "across"}),
+                 ("tilt, long axis downhill", {"long_axis": "downhill"})],
+        "roll": [("roll on a 30 deg incline", {"incline_deg": 30.0}), ("roll, long axis downhill", {"long_axis": "downhill"})],
+        "repose": [("pile lifted at 0.1 m/s", {"lift_speed": 0.1})],
+    }
+    seen = {norm(o.scene, o.options) for o in study.observations}
     out = []
-    for scene, title, opts in menu:
-        base = proto[scene]
-        options = dict(base.options, **opts)
-        if norm(scene, options) in have:
+    for o in study.observations:
+        if o.scene not in variations:
             continue
-        out.append(Observation(f"extra: {title}", scene, base.observable, "holdout", options, base.measured,
-                               True, title))
+        defaults = resolved(o.scene, {})
+        for title, opts in variations[o.scene]:
+            options = dict(o.options, **opts)
+            key = norm(o.scene, options)
+            if key in seen:
+                continue
+            seen.add(key)
+            full = resolved(o.scene, options)
+            kept = [f"{k} {_g(v)}" for k, v in full.items() if k not in opts and v != defaults[k]]
+            label = title + (f" ({', '.join(kept)})" if kept else "")
+            out.append(Observation(f"extra: {label}", o.scene, o.observable, "holdout", options, o.measured, True,
+                                   label, repeats=o.repeats))
     return out
 
 
-def make_plan(study: Study, options: DiagnoseOptions, available: Sequence[str], n_menu: int) -> Plan:
-    """The simulations each part costs; parts dropped (in a stated order) until the budget holds."""
+def make_plan(study: Study, options: DiagnoseOptions, available: Sequence[str], menu_repeats: int) -> Plan:
+    """The simulations each part costs; parts dropped (in a stated order) until the budget holds.
+    ``menu_repeats``: the simulated repeats of one model over the extra-test menu (its tests' repeats summed)."""
     per_point = sum(study.observation_repeats)
     P = len(study.refit)
 
@@ -155,9 +166,9 @@ def make_plan(study: Study, options: DiagnoseOptions, available: Sequence[str], 
         # the off level of an effect that has one is the baseline (simulated once)
         lv = sum(levels - (1 if LIBRARY[e].off is not None else 0) for e in effects)
         ver = REFINE_ROUNDS * (verify + 1) if verify else 0  # the leaders and the re-fitted baseline, each round
-        return per_point * (1 + P + lv + ver) + (2 * n_menu * study.repeats if extra else 0)
+        return per_point * (1 + P + lv + ver) + (2 * menu_repeats if extra else 0)
 
-    effects, levels, verify, extra = list(available), options.levels, options.verify, options.extra_tests and n_menu > 0
+    effects, levels, verify, extra = list(available), options.levels, options.verify, options.extra_tests and menu_repeats > 0
     dropped: list[str] = []
     if options.budget is not None:
         steps = []
@@ -294,7 +305,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         else:
             unavailable[e] = why
     menu = extra_test_menu(study) if options.extra_tests else []
-    plan = make_plan(study, options, available, len(menu))
+    plan = make_plan(study, options, available, _menu_repeats(study, menu))
 
     stage = {"name": "", "done": 0, "total": 0}
 
@@ -491,7 +502,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         "cost": {"simulations_run": ev.simulations, "simulations_reused": ev.reused,
                  "batch_wall_seconds": ev.wall_s, "wall_seconds": time.perf_counter() - t_start},
         "options": dataclasses.asdict(options),
-        "can_conclude": _conclusions(study, defs, cal, names, significant, ranking, verdict, prior),
+        "can_conclude": _conclusions(study, defs, cal, names, significant, ranking, verdict, prior,
+                                     _deciding_line(discrimination, plan, options, len(menu))),
         "library": [LIBRARY[e].describe() for e in options.effects],
     }
     far = [f"{r['statistic']} ({r['gap_pct']:+.0f} %)" for r in budget_rows
@@ -657,6 +669,16 @@ def _systematic_lower(z: np.ndarray, z_base: np.ndarray, mask: np.ndarray, q: fl
     return 1.0 - math.sqrt(lam / (b - n))
 
 
+def _g(v: Any) -> str:
+    """A scene option's value for a test's title."""
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _menu_repeats(study: Study, menu: Sequence[Observation]) -> int:
+    """Simulated repeats of one model over the extra-test menu."""
+    return sum(study.repeats if o.repeats is None else o.repeats for o in menu)
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.0f} %" if math.isfinite(x) else "n/a (no held-out observation)"
 
@@ -721,6 +743,38 @@ def _noise_limited(budget_rows: list[dict], study, ratio: float = NOISE_LIMITED_
     return out
 
 
+#: Separation of the two leading explanations, in standard errors, that a discriminating test should reach.
+DECISIVE_Z = 3.0
+
+
+def separation(a: dict, b: dict, se_bench: float, n_bench: int, stat: str) -> tuple[float, float]:
+    """How far a bench test would set two explanations apart on statistic ``stat`` ("mean" or "sd"), and the
+    repeats (bench and each simulation alike) at which that reaches :data:`DECISIVE_Z` standard errors.
+
+    ``a``, ``b``: :func:`repeat_stats` of the test simulated under each explanation (their ``n`` repeats);
+    ``se_bench``: the standard error of the statistic on a bench of ``n_bench`` repeats.  The separation is
+    |a − b| / √(SE_a² + SE_b² + SE_bench²); each squared SE scales as 1/n, so the repeats for a decisive
+    separation are Z² Σ SE_i² n_i / (a − b)² (infinite where the two agree)."""
+    key, se_key = ("mean", "se_mean") if stat == "mean" else ("sd", "se_sd")
+    d = abs(float(a[key]) - float(b[key]))
+    terms = [(float(np.nan_to_num(a[se_key])), a["n"]), (float(np.nan_to_num(b[se_key])), b["n"]), (se_bench, n_bench)]
+    den = math.sqrt(sum(se ** 2 for se, _ in terms))
+    if not (den > 0 and math.isfinite(d)):
+        return math.nan, math.nan
+    need = DECISIVE_Z ** 2 * sum(se ** 2 * n for se, n in terms) / d ** 2 if d > 0 else math.inf
+    return d / den, need
+
+
+def _bench_se(a: dict, b: dict, n_bench: int) -> dict[str, float]:
+    """Standard errors of a bench's mean and SD over ``n_bench`` repeats of a test whose repeats scatter like
+    the two explanations' (``repeat_stats`` of each): SD/√n for the mean; for the SD the simulations' own
+    bootstrap SE per √repeat, relative to their SD (heavy tails make it larger than the normal SD/√(2(n − 1)))."""
+    sd = math.sqrt(0.5 * (np.nan_to_num(a["sd"]) ** 2 + np.nan_to_num(b["sd"]) ** 2))
+    rel = [r["se_sd"] * math.sqrt(r["n"]) / r["sd"] for r in (a, b) if r["sd"] > 0 and math.isfinite(r["se_sd"])]
+    rel_sd = math.sqrt(np.mean(np.square(rel))) if rel else 1.0 / math.sqrt(2.0)
+    return {"mean": sd / math.sqrt(n_bench), "sd": sd * rel_sd / math.sqrt(n_bench)}
+
+
 def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, names, ev, rng) -> list[dict]:
     by = {r["effect"]: r for r in ranking}
 
@@ -731,7 +785,8 @@ def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, name
         r = by[e]
         return Point(f"disc_{e}", e, r["estimate"], tuple(sorted(r["refit"].items())))
 
-    ev2 = Evaluator(spec, menu, study.repeats, study.seed, cache, **ev.batch_opts)
+    reps = [study.repeats if o.repeats is None else o.repeats for o in menu]
+    ev2 = Evaluator(spec, menu, reps, study.seed, cache, **ev.batch_opts)
     res = ev2.run([pt(pair[0]), pt(pair[1])])
     ev.simulations += ev2.simulations
     ev.reused += ev2.reused
@@ -739,17 +794,49 @@ def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, name
     for o in menu:
         a = A.repeat_stats(res[(pt(pair[0]).label, o.name)], rng)
         b = A.repeat_stats(res[(pt(pair[1]).label, o.name)], rng)
-        sd = math.sqrt(0.5 * (np.nan_to_num(a["sd"]) ** 2 + np.nan_to_num(b["sd"]) ** 2))
-        se_bench = sd / math.sqrt(30)
-        den = math.sqrt(np.nan_to_num(a["se_mean"]) ** 2 + np.nan_to_num(b["se_mean"]) ** 2 + se_bench ** 2)
-        sep = abs(a["mean"] - b["mean"]) / den if den > 0 else math.nan
+        # the bench: as many repeats as the study's test of this scene, its spread that of the two explanations
+        n_bench = max(int(o.measured.n), 3)
+        se = _bench_se(a, b, n_bench)
+        sep = {s: separation(a, b, se[s], n_bench, s) for s in ("mean", "sd")}
+        best = max(sep, key=lambda s: sep[s][0] if math.isfinite(sep[s][0]) else -1.0)
+        need = sep[best][1]
         rows.append({"test": o.note, "scene": o.scene, "options": o.options, "observable": o.observable,
-                     pair[0]: a["mean"], pair[1]: b["mean"], "separation_z": sep})
+                     pair[0]: a["mean"], pair[1]: b["mean"], f"{pair[0]}_sd": a["sd"], f"{pair[1]}_sd": b["sd"],
+                     "separation_z": sep[best][0], "statistic": best, "separation_mean_z": sep["mean"][0],
+                     "separation_sd_z": sep["sd"][0], "bench_repeats": n_bench,
+                     "repeats_for_decisive": int(math.ceil(need)) if math.isfinite(need) else None})
     rows.sort(key=lambda r: -(r["separation_z"] if math.isfinite(r["separation_z"]) else -1))
     return rows
 
 
-def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior) -> list[str]:
+def _deciding_line(discrimination: list[dict], plan: Plan, options: "DiagnoseOptions", menu_size: int) -> str:
+    """What the diagnosis can say about the test that would tell the leading explanations apart."""
+    if discrimination:
+        t = discrimination[0]
+        what = "mean" if t["statistic"] == "mean" else "spread (SD)"
+        if t["separation_z"] >= DECISIVE_Z:
+            return (f"The leading explanations fit these data equally well; run the discriminating test named below: "
+                    f"{t['test']} sets them {t['separation_z']:.2g} SE apart on its {what} at {t['bench_repeats']} "
+                    "bench repeats.")
+        n = t["repeats_for_decisive"]
+        return (f"The leading explanations fit these data equally well, and no extra test of the menu tells them apart "
+                f"at the bench's size: the best, {t['test']}, sets them {t['separation_z']:.2g} SE apart on its {what} "
+                f"at {t['bench_repeats']} repeats" + (f"; about {n} repeats (bench and simulation) would reach "
+                                                      f"{DECISIVE_Z:g} SE." if n else ".")
+                + " A test of another kind, where the two act differently, would decide sooner.")
+    if not options.extra_tests:
+        why = "no extra test was simulated (--no-extra-tests); run again with extra tests to find the one that decides."
+    elif menu_size == 0:
+        why = ("the study's scenes offer no test under other conditions that it lacks; a test of another kind, "
+               "where the two act differently, would decide.")
+    elif not plan.extra_tests:
+        why = "the budget left out the extra tests; raise --budget to find the one that decides."
+    else:
+        why = "no extra test was simulated."
+    return "The leading explanations fit these data equally well; " + why
+
+
+def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior, deciding: str = "") -> list[str]:
     out = []
     n_cal = int(cal.sum())
     n_hold = len(defs) - n_cal
@@ -778,7 +865,7 @@ def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior) 
                    "the re-fitted parameters, which the re-calibration would have to leave. A held-out test that "
                    "the effect moves and the re-fitted parameters do not would decide.")
     if verdict["kind"] == "ambiguous":
-        out.append("The leading explanations fit these data equally well; run the discriminating test named below.")
+        out.append(deciding or "The leading explanations fit these data equally well.")
     if verdict.get("pinned"):
         out.append(f"{verdict['best_tried']} closes the gap only at the {verdict['pinned']} bound of its range: its "
                    "direction helps, its physics would have to be stretched past what the library allows. Before "
@@ -789,4 +876,5 @@ def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior) 
     return out
 
 
-__all__ = ["DEFAULT_EFFECTS", "DiagnoseOptions", "Diagnosis", "Plan", "diagnose", "extra_test_menu", "make_plan"]
+__all__ = ["DECISIVE_Z", "DEFAULT_EFFECTS", "DiagnoseOptions", "Diagnosis", "Plan", "diagnose", "extra_test_menu",
+           "make_plan", "separation"]
