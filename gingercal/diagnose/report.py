@@ -212,7 +212,7 @@ def markdown(diag, study) -> str:
               f"Of the extra tests simulated under the two leading explanations, **{t['test']}** separates them best: "
               f"a bench test of {t['bench_repeats']} repeats would see their {_stat_word(t)} differ by "
               f"{_f(t['separation_z'], 3)} standard errors"
-              + (f" (about {t['repeats_for_decisive']} repeats, bench and simulation, for 3)."
+              + (f" (3 at about {t['repeats_for_decisive']} repeats, bench and simulation alike)."
                  if t.get("repeats_for_decisive") else "."), "",
               "| test | SE apart on the mean | on the SD | repeats for 3 SE |", "|---|---|---|---|"]
         L += [f"| {r['test']} | {_f(r['separation_mean_z'], 3)} | {_f(r['separation_sd_z'], 3)} | "

@@ -804,7 +804,8 @@ def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, name
                      pair[0]: a["mean"], pair[1]: b["mean"], f"{pair[0]}_sd": a["sd"], f"{pair[1]}_sd": b["sd"],
                      "separation_z": sep[best][0], "statistic": best, "separation_mean_z": sep["mean"][0],
                      "separation_sd_z": sep["sd"][0], "bench_repeats": n_bench,
-                     "repeats_for_decisive": int(math.ceil(need)) if math.isfinite(need) else None})
+                     # at least 3: fewer repeats give no spread, and no mean worth a bench's word
+                     "repeats_for_decisive": max(3, int(math.ceil(need))) if math.isfinite(need) else None})
     rows.sort(key=lambda r: -(r["separation_z"] if math.isfinite(r["separation_z"]) else -1))
     return rows
 
