@@ -305,7 +305,7 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
         else:
             unavailable[e] = why
     menu = extra_test_menu(study) if options.extra_tests else []
-    plan = make_plan(study, options, available, _menu_repeats(study, menu))
+    plan = make_plan(study, options, available, sum(_menu_repeats(study, menu)))
 
     stage = {"name": "", "done": 0, "total": 0}
 
@@ -674,9 +674,9 @@ def _g(v: Any) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _menu_repeats(study: Study, menu: Sequence[Observation]) -> int:
-    """Simulated repeats of one model over the extra-test menu."""
-    return sum(study.repeats if o.repeats is None else o.repeats for o in menu)
+def _menu_repeats(study: Study, menu: Sequence[Observation]) -> list[int]:
+    """Simulated repeats of one model for each test of the extra-test menu (its own, or the study's)."""
+    return [study.repeats if o.repeats is None else o.repeats for o in menu]
 
 
 def _pct(x: float) -> str:
@@ -785,8 +785,7 @@ def _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, name
         r = by[e]
         return Point(f"disc_{e}", e, r["estimate"], tuple(sorted(r["refit"].items())))
 
-    reps = [study.repeats if o.repeats is None else o.repeats for o in menu]
-    ev2 = Evaluator(spec, menu, reps, study.seed, cache, **ev.batch_opts)
+    ev2 = Evaluator(spec, menu, _menu_repeats(study, menu), study.seed, cache, **ev.batch_opts)
     res = ev2.run([pt(pair[0]), pt(pair[1])])
     ev.simulations += ev2.simulations
     ev.reused += ev2.reused
