@@ -836,7 +836,7 @@ def _deciding_line(discrimination: list[dict], plan: Plan, options: "DiagnoseOpt
     return "The leading explanations fit these data equally well; " + why
 
 
-def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior, deciding: str = "") -> list[str]:
+def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior, deciding: str) -> list[str]:
     out = []
     n_cal = int(cal.sum())
     n_hold = len(defs) - n_cal
@@ -865,7 +865,7 @@ def _conclusions(study, defs, cal, names, significant, ranking, verdict, prior, 
                    "the re-fitted parameters, which the re-calibration would have to leave. A held-out test that "
                    "the effect moves and the re-fitted parameters do not would decide.")
     if verdict["kind"] == "ambiguous":
-        out.append(deciding or "The leading explanations fit these data equally well.")
+        out.append(deciding)
     if verdict.get("pinned"):
         out.append(f"{verdict['best_tried']} closes the gap only at the {verdict['pinned']} bound of its range: its "
                    "direction helps, its physics would have to be stretched past what the library allows. Before "
