@@ -75,6 +75,7 @@ def measure_pile(image: np.ndarray, options: MeasureOptions | None = None, name:
         raise InputError(f"{name}: no pile found above the floor line (height {height:.1f} px)")
     fl = fit_flank(u[left], v[left], "left", opt.robust, opt.seed, name)
     fr = fit_flank(u[right], v[right], "right", opt.robust, opt.seed + 1, name)
+    halves = _halves(u, v, left, right, height, opt, name)
     on_floor = v >= 0.0
     width = float(u[on_floor].max() - u[on_floor].min()) if on_floor.any() else 0.0
     outline = None
@@ -100,7 +101,26 @@ def measure_pile(image: np.ndarray, options: MeasureOptions | None = None, name:
         specks=seg.specks,
         image_shape=tuple(image.shape),
         outline_xy=outline,
+        halves=halves,
     )
+
+
+def _halves(u: np.ndarray, v: np.ndarray, left: np.ndarray, right: np.ndarray, height: float,
+            opt: MeasureOptions, name: str) -> dict:
+    """Each flank fitted again over the lower and the upper half of the band (None: too few points there)."""
+    mid = 0.5 * (opt.band[0] + opt.band[1]) * height
+    out = {}
+    for half, keep in (("lower", v <= mid), ("upper", v >= mid)):
+        fits = []
+        for k, (side, mask) in enumerate((("left", left), ("right", right))):
+            sel = mask & keep
+            try:
+                fits.append(fit_flank(u[sel], v[sel], side, opt.robust, opt.seed + 2 + 2 * len(out) + k,
+                                      f"{name} ({half} half of the band)"))
+            except InputError:
+                fits.append(None)
+        out[half] = tuple(fits)
+    return out
 
 
 def measure_pile_file(path: str | os.PathLike, options: MeasureOptions | None = None,

@@ -168,6 +168,10 @@ class PileMeasurement:
     specks: int
     image_shape: tuple[int, ...]
     outline_xy: Any = field(repr=False, compare=False, default=None)
+    halves: dict = field(default_factory=dict)
+    """``{"lower": (left, right), "upper": (left, right)}``: each flank fitted again over the lower and the upper
+    half of the band (:class:`FlankFit`, or ``None`` where the half has too few points) -- where on the pile's
+    height a flank steepens or flattens (a concave or convex flank has one angle for the band, two here)."""
 
     @property
     def pile_height_mm(self) -> float | None:
@@ -181,3 +185,11 @@ class PileMeasurement:
     def mean_deg(self) -> float:
         """Mean of the two flank angles, degrees."""
         return 0.5 * (self.left.angle_deg + self.right.angle_deg)
+
+    def half_deg(self, half: str) -> float:
+        """Mean of the two flanks' angles over the ``"lower"`` or ``"upper"`` half of the band (NaN where a flank
+        has too few points in that half)."""
+        fits = self.halves.get(half, (None, None))
+        if any(f is None for f in fits):
+            return float("nan")
+        return 0.5 * (fits[0].angle_deg + fits[1].angle_deg)

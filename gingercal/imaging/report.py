@@ -66,8 +66,23 @@ def image_record(r: ImageResult) -> dict[str, Any]:
         "width_px": m.image_shape[1],
         "height_px": m.image_shape[0],
         "overlay": str(r.overlay) if r.overlay else None,
+        "halves": _halves_record(m),
     })
     return rec
+
+
+def _halves_record(m) -> dict[str, Any]:
+    """``{"lower": {...}, "upper": {...}}``: the flank angles over each half of the band (null: too few points)."""
+    lo, hi = m.band
+    mid = 0.5 * (lo + hi)
+    out = {}
+    for half, band in (("lower", [lo, mid]), ("upper", [mid, hi])):
+        left, right = m.halves.get(half, (None, None))
+        mean = m.half_deg(half)
+        out[half] = {"band": band, "left_deg": None if left is None else left.angle_deg,
+                     "right_deg": None if right is None else right.angle_deg,
+                     "mean_deg": None if mean != mean else mean}
+    return out
 
 
 def _provenance(batch: ReposeBatch) -> dict[str, Any]:

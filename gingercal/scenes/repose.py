@@ -34,6 +34,8 @@ OBSERVABLES = {
                                "gingercal repose-image"),
     "angle_image_left_deg": ("deg", "(b), left flank"),
     "angle_image_right_deg": ("deg", "(b), right flank"),
+    "angle_image_lower_deg": ("deg", "(b) over the lower half of the band, both flanks (the pile's foot)"),
+    "angle_image_upper_deg": ("deg", "(b) over the upper half of the band, both flanks (towards the cap)"),
     "angle_difference_deg": ("deg", "(b) - (a)"),
     "pile_height": ("m", "highest outline point above the floor, (a)"),
     "base_diameter": ("m", "mean footprint width over the views, (a)"),
@@ -297,6 +299,7 @@ def run_repeat(pieces: list[Piece], mats: SceneMaterials, options: ReposeOptions
                          keep_outline=out_dir is not None)
         obs.update({"angle_image_deg": m.mean_deg, "angle_image_left_deg": m.left.angle_deg,
                     "angle_image_right_deg": m.right.angle_deg,
+                    "angle_image_lower_deg": m.half_deg("lower"), "angle_image_upper_deg": m.half_deg("upper"),
                     "angle_difference_deg": m.mean_deg - obs["angle_positions_deg"]})
     except InputError as exc:
         flags.append(f"rendered view not measurable: {exc}")
