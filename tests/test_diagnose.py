@@ -552,3 +552,130 @@ def test_stretched_piece_is_the_stretched_solid():
         c = q.template.centres
         assert np.sort(np.linalg.norm(c, axis=1)) == pytest.approx(np.sort(np.linalg.norm(centres * a, axis=1)))
         assert np.linalg.det(c) == pytest.approx(np.linalg.det(centres * a))
+
+
+# -- piles: the photos' angles as measured data, and the gap within a pile ---------------------------------------
+
+
+def _photos_json(path, angles, band=(0.15, 0.85), failed=1):
+    """A gingercal.repose_image document: one record per (left, right, lower, upper) tuple, plus failed photos."""
+    mid = 0.5 * (band[0] + band[1])
+    images = [{"path": f"p{i}.jpg", "status": "ok", "left_deg": l, "right_deg": r, "mean_deg": 0.5 * (l + r),
+               "band": list(band), "halves": {"lower": {"band": [band[0], mid], "mean_deg": lo},
+                                              "upper": {"band": [mid, band[1]], "mean_deg": up}}}
+              for i, (l, r, lo, up) in enumerate(angles)]
+    images += [{"path": f"bad{i}.jpg", "status": "failed", "error": "no pile"} for i in range(failed)]
+    path.write_text(json.dumps({"format": "gingercal.repose_image", "format_version": 1, "images": images}))
+    return path
+
+
+def _pile_study(tmp_path, observable="angle_image_deg", data='data = { repose_image = "photos.json" }', options=""):
+    from typer.testing import CliRunner
+
+    from gingercal.cli.main import app
+
+    if not (tmp_path / "materials.toml").exists():
+        assert CliRunner().invoke(app, ["materials", "init", str(tmp_path / "materials.toml")]).exit_code == 0
+        sphere_clump(tmp_path / "s.clump.json", R=0.005, rho=RHO)
+    (tmp_path / "p.toml").write_text(f"""
+format = "gingercal.study"
+format_version = 1
+materials = "materials.toml"
+clump = "s.clump.json"
+[[observation]]
+name = "pile"
+scene = "repose"
+observable = "{observable}"
+role = "calibration"
+{options}
+{data}
+""")
+    return tmp_path / "p.toml"
+
+
+def test_a_pile_reads_the_photos_angles_and_keeps_the_flanks_and_halves(tmp_path):
+    _photos_json(tmp_path / "photos.json", [(30, 28, 32, 26), (31, 27, 33, 25), (29, 29, 31, 27)])
+    o = read_study(_pile_study(tmp_path)).observations[0]
+    assert o.measured.n == 3 and o.measured.mean == pytest.approx(29.0)
+    assert "3 photo(s) measured, 1 failed and left out" in o.measured.source
+    assert sorted(o.measured.parts) == ["angle_image_left_deg", "angle_image_lower_deg", "angle_image_right_deg",
+                                        "angle_image_upper_deg"]
+    assert o.measured.parts["angle_image_lower_deg"].tolist() == [32, 33, 31]
+    # one flank as the observable: the other flank and the halves localise it
+    left = read_study(_pile_study(tmp_path, "angle_image_left_deg")).observations[0]
+    assert left.measured.values.tolist() == [30, 31, 29] and "angle_image_left_deg" not in left.measured.parts
+    # a twin or a diagnosis writes the study back: the parts survive
+    s = read_study(write_study(tmp_path / "again.toml", read_study(tmp_path / "p.toml")))
+    assert s.observations[0].measured.parts["angle_image_upper_deg"].tolist() == [26, 25, 27]
+
+
+@pytest.mark.parametrize("case, match", [
+    ("observable", "a repose-image JSON gives angle_image_deg"),
+    ("band", "measured over the band 0.2-0.8, the simulated pile over 0.15-0.85; set options band_low"),
+    ("format", "not a gingercal.repose_image JSON"),
+    ("missing", "does not exist"),
+])
+def test_a_pile_study_says_what_is_wrong_with_its_photos_in_one_line(tmp_path, case, match):
+    _photos_json(tmp_path / "photos.json", [(30, 28, 32, 26), (31, 27, 33, 25)], band=(0.2, 0.8) if case == "band"
+                 else (0.15, 0.85))
+    if case == "format":
+        (tmp_path / "photos.json").write_text(json.dumps({"format": "gingercal.diagnosis", "images": []}))
+    kw = {"observable": "pile_height"} if case == "observable" else {}
+    if case == "missing":
+        kw["data"] = 'data = { repose_image = "nope.json" }'
+    with pytest.raises((InputError, FileFormatError), match=match):
+        read_study(_pile_study(tmp_path, **kw))
+    # the band matches once the scene's is set to the photos'
+    if case == "band":
+        o = read_study(_pile_study(tmp_path, options="options = { band_low = 0.2, band_high = 0.8 }")).observations[0]
+        assert o.measured.n == 2
+
+
+def test_the_gap_within_a_pile_is_told_by_flank_and_half_of_the_band(tmp_path):
+    from gingercal.diagnose.run import within_test
+
+    _photos_json(tmp_path / "photos.json", [(30, 28, 32, 26), (31, 27, 33, 25), (29, 29, 31, 27), (30, 28, 32, 26)])
+    o = read_study(_pile_study(tmp_path)).observations[0]
+    rng = np.random.default_rng(0)
+    sim = {"angle_image_left_deg": 30 + 0.5 * rng.standard_normal(8), "angle_image_right_deg": 28 + 0.5 * rng.standard_normal(8),
+           "angle_image_lower_deg": 38 + 0.5 * rng.standard_normal(8), "angle_image_upper_deg": np.full(8, np.nan)}
+    rows = {r["part"]: r for r in within_test(o, sim)}
+    # the steep foot stands out, the flanks agree, a half the simulation could not measure is left out
+    assert set(rows) == {"left flank", "right flank", "lower half of the band"}
+    assert rows["lower half of the band"]["gap"] == pytest.approx(38 - 32, abs=0.5) and rows["lower half of the band"]["z"] > 10
+    assert abs(rows["left flank"]["z"]) < 3 and rows["left flank"]["n_measured"] == 4
+
+
+@pytest.mark.slow
+def test_a_pile_twin_runs_through_the_diagnosis_and_localises_within_the_pile(tmp_path, cli):
+    # reduced piles: 300 spheres of 5 mm collapsing from 60 and 90 mm cylinders (helpers.REPOSE_CONE), the
+    # bench's lift at 0.1 m/s hidden from a model that lifts at 1 m/s; ~40 piles of ~4.5 s
+    from helpers import REPOSE_CONE
+
+    _photos_json(tmp_path / "photos.json", [(30, 28, 32, 26), (31, 27, 33, 25), (29, 29, 31, 27)])
+    study = _pile_study(tmp_path)
+    cone = ", ".join(f"{k} = {v}" for k, v in REPOSE_CONE.items() if k != "cylinder_diameter")
+    text = study.read_text().replace('role = "calibration"\n', f'role = "calibration"\noptions = {{ cylinder_diameter '
+                                                               f'= 0.06, {cone}, image_width = 1600, image_height = 1200 }}\n')
+    text += text[text.index("[[observation]]"):].replace('"pile"', '"pile_90"').replace("calibration", "holdout") \
+        .replace("cylinder_diameter = 0.06", "cylinder_diameter = 0.09")
+    text = text.replace("[[observation]]", '[simulation]\nrepeats = 3\nseed = 3\nrefit = '
+                        '["particle-particle.rolling_friction"]\n\n[[observation]]', 1)
+    study.write_text(text)
+    r = cli("diagnose", "twin", "--template", study, "--effect", "lift_speed", "--strength", "0.1", "--seed", "1",
+            "--out", tmp_path / "tw", "--repeats", "4", "--workers", "2", "--cache", tmp_path / "runs")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    twin = read_study(tmp_path / "tw" / "study.toml")
+    assert all(set(o.measured.parts) == {"angle_image_left_deg", "angle_image_right_deg", "angle_image_lower_deg",
+                                         "angle_image_upper_deg"} for o in twin.observations)
+    r = cli("diagnose", "run", tmp_path / "tw" / "study.toml", "--out", tmp_path / "d", "--effects", "lift_speed",
+            "--levels", "3", "--verify", "1", "--bootstrap", "20", "--no-extra-tests", "--workers", "2", "--cache",
+            tmp_path / "runs", "--json", tmp_path / "d.json")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    doc = json.loads((tmp_path / "d.json").read_text())
+    piles = [row for row in doc["gap_budget"] if row["kind"] != "sd"]
+    assert {row["observation"] for row in piles} == {"pile", "pile_90"}
+    for row in piles:
+        assert {p["part"] for p in row["parts"]} <= {"left flank", "right flank", "lower half of the band",
+                                                     "upper half of the band"} and len(row["parts"]) >= 2
+    assert "within pile" in r.stdout + r.stderr and "Within the tests" in (tmp_path / "d" / "report.md").read_text()

@@ -61,6 +61,10 @@ def run_cmd(
              fmt(r["gap_pct"]), fmt(r["z"]), fmt(r["share"])] for r in doc["gap_budget"]]
     console.print(table("Where: the gap budget (baseline = the calibrated model)",
                         ["statistic", "role", "measured", "simulated", "gap", "gap %", "z", "share"], rows))
+    for r in doc["gap_budget"]:
+        if r.get("parts"):
+            note(f"within {r['observation']}: " + "; ".join(f"{p['part']} {fmt(p['gap'])} {r['unit']} (z {fmt(p['z'])})"
+                                                           for p in r["parts"]))
     rows = [[k, r["effect"], f"{fmt(r['estimate'])} [{fmt(r['ci95'][0])}, {fmt(r['ci95'][1])}]", fmt(r["score"]),
              f"[{fmt(r['score_ci90'][0])}, {fmt(r['score_ci90'][1])}]", fmt(r["p_best"]), fmt(r["delta_chi2_means"]),
              fmt(r["p_fit"]),

@@ -187,12 +187,17 @@ def build_context(spec: ModelSpec, obs: tuple, point: Point, repeats: int, seed:
 
 def simulate_observation(spec: ModelSpec, obs: tuple, point: Point, repeats: int, seed: int) -> dict[str, Any]:
     """Run observation ``obs`` at ``point``: the observable per repeat, flags and cost."""
-    from gingercal.scenes.runner import run_scene
+    from gingercal.scenes.runner import get_scene, run_scene
 
     ctx = build_context(spec, obs, point, repeats, seed)
     run = run_scene(ctx.scene, ctx.pieces, ctx.mats, ctx.options, ctx.engine, ctx.repeats, ctx.seed)
-    vals = [r.observables.get(obs[3], math.nan) for r in run.repeats]
-    return {"values": [v if math.isfinite(v) else None for v in vals], "flags": run.flags,
+
+    def column(name: str) -> list:
+        vals = [r.observables.get(name, math.nan) for r in run.repeats]
+        return [v if math.isfinite(v) else None for v in vals]
+
+    parts = getattr(get_scene(ctx.scene)[0], "PARTS", {})
+    return {"values": column(obs[3]), "parts": {k: column(k) for k in parts if k != obs[3]}, "flags": run.flags,
             "wall_s": float(sum(r.info.get("wall_seconds", 0.0) for r in run.repeats)),
             "simulations": len(run.repeats), "spheres": int(max(p.n_spheres for p in ctx.pieces))}
 
@@ -281,6 +286,9 @@ class Evaluator:
         self.simulations = 0       # scene repeats run now
         self.reused = 0            # scene repeats read back from the cache
         self.wall_s = 0.0
+        #: {(point label, observation name): {observable: per-repeat values}}: the scene's parts (``PARTS``) of
+        #: each run, which localise a gap within the test (a pile's flanks and halves of its band)
+        self.parts: dict[tuple[str, str], dict[str, np.ndarray]] = {}
 
     def _spec(self, i: int, point: Point, repeats: int, seed: int) -> RunSpec:
         params = {"obs": float(i), **point.params()}
@@ -314,9 +322,13 @@ class Evaluator:
         self.wall_s += report.wall_s
         out = {}
         for key, name in where.items():
-            vals = report.results[name]["values"]
-            out[key] = np.array([math.nan if v is None else float(v) for v in vals], dtype=np.float64)
+            out[key] = _array(report.results[name]["values"])
+            self.parts[key] = {k: _array(v) for k, v in report.results[name].get("parts", {}).items()}
         return out
+
+
+def _array(vals: Sequence) -> np.ndarray:
+    return np.array([math.nan if v is None else float(v) for v in vals], dtype=np.float64)
 
 
 __all__ = ["Evaluator", "ModelSpec", "ObservationTask", "Point", "PROPERTY_BOUNDS", "REFIT_PROPERTIES",

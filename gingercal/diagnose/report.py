@@ -165,6 +165,13 @@ def markdown(diag, study) -> str:
                            for q, x, s in zip(d["quantiles"], d["difference"], d["differs"]))
             L.append(f"- {r['observation']}: {qs}; spread ratio sim/bench {_f(d['spread_ratio'], 3)} "
                      f"(F-test p {_f(d['spread_p'], 2)}); KS p {_f(d['ks_p'], 2)}")
+    within = [r for r in doc["gap_budget"] if r.get("parts")]
+    if within:
+        L += ["", "Within the tests (simulated minus measured mean of each part; they localise, they do not enter "
+                  "the fit):", ""]
+        for r in within:
+            L.append(f"- {r['observation']}: " + "; ".join(
+                f"{p['part']} {_f(p['gap'], 3)} {r['unit']} (z {_f(p['z'], 2)})" for p in r["parts"]))
     b = doc["baseline"]
     g = doc["gap_test"]
     pr = "; ".join(f"{n} SD {_f(x['sd'], 3)} ({x['source']})" for n, x in doc["prior"].items())

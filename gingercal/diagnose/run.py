@@ -478,7 +478,8 @@ def diagnose(study: Study | str | os.PathLike, out: str | os.PathLike | None = N
             discrimination = _discriminate(study, spec, cache, menu, pair, ranking, base_fit, theta, names, ev, rng)
 
     # gap budget (baseline at the calibrated point, no re-fit)
-    budget_rows = _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured, base_per, res, rng)
+    budget_rows = _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured, base_per, res, rng,
+                              ev.parts)
     doc = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "study": study.title,
         "verdict": verdict, "gap_budget": budget_rows,
@@ -698,7 +699,8 @@ def _after_rows(defs, y, v) -> list[dict]:
     return rows
 
 
-def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured, base_per, res, rng) -> list[dict]:
+def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured, base_per, res, rng,
+                parts: dict | None = None) -> list[dict]:
     rows = []
     total = float(np.nansum([((y0[k] - y[k]) ** 2 / (sig[k] ** 2 + se0[k] ** 2)) for k in range(len(defs))]))
     for k, d in enumerate(defs):
@@ -720,7 +722,32 @@ def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured
             row["noise"]["surrogate_error_z"] = float(verified["baseline_refit"]["surrogate_z"][k])
         if d.location and o.measured.values is not None:
             row["distribution"] = A.localise(o.measured.values, res[("baseline", o.name)], rng)
+        if d.location and o.measured.parts:
+            row["parts"] = within_test(o, (parts or {}).get(("baseline", o.name), {}))
         rows.append(row)
+    return rows
+
+
+def within_test(o: Observation, simulated: dict[str, np.ndarray]) -> list[dict]:
+    """The gap of each part of one test (a pile's flanks, the halves of its band): measured and simulated mean,
+    their SEs, the gap and its z (the parts localise; they do not enter the fit)."""
+    from gingercal.scenes.runner import get_scene
+
+    labels = getattr(get_scene(o.scene)[0], "PARTS", {})
+    rows = []
+    for k, m in o.measured.parts.items():
+        s = simulated.get(k)
+        if s is None:
+            continue
+        s = s[np.isfinite(s)]
+        if m.size < 2 or s.size < 2:
+            continue
+        sm, ss = float(m.std(ddof=1) / math.sqrt(m.size)), float(s.std(ddof=1) / math.sqrt(s.size))
+        gap = float(s.mean() - m.mean())
+        comb = math.hypot(sm, ss)
+        rows.append({"part": labels.get(k, k), "observable": k, "measured": float(m.mean()), "measured_se": sm,
+                     "n_measured": int(m.size), "simulated": float(s.mean()), "simulated_se": ss,
+                     "n_simulated": int(s.size), "gap": gap, "z": gap / comb if comb > 0 else math.inf})
     return rows
 
 

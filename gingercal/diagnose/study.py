@@ -36,7 +36,12 @@ _SIM = {"repeats", "seed", "refit", "refit_prior", "refit_ci95", "reference_spee
 _OBS = {"name", "scene", "observable", "role", "spread", "statistic", "threshold", "repeats", "options", "data",
         "note"}
 STATISTICS = ("mean", "median", "fraction")
-_DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd"}
+_DATA = {"values", "csv", "column", "scale", "mean", "sd", "n", "measurement_sd", "repose_image", "parts"}
+
+#: Observable of the repose scene -> how a ``gingercal repose-image`` JSON record gives it (a key, or half and key).
+REPOSE_IMAGE_FIELDS = {"angle_image_deg": ("mean_deg",), "angle_image_left_deg": ("left_deg",),
+                       "angle_image_right_deg": ("right_deg",), "angle_image_lower_deg": ("halves", "lower", "mean_deg"),
+                       "angle_image_upper_deg": ("halves", "upper", "mean_deg")}
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,10 @@ class Measured:
     noise_sd : float
         The measurement's own noise (instrument, reading), SD per repeat in the same unit; the simulated
         spread is compared with the measured one after adding it (0: not stated).
+    parts : dict
+        ``{observable: (n_i,) values}``: other observables of the same repeats that localise the gap within
+        the test (a pile's left and right flank, the lower and upper half of its band); compared with the
+        simulation's, they do not enter the fit.
     """
 
     values: np.ndarray | None
@@ -62,14 +71,19 @@ class Measured:
     n: int
     source: str
     noise_sd: float = 0.0
+    parts: dict = field(default_factory=dict)
 
     @classmethod
-    def from_values(cls, values: Sequence[float], source: str, noise_sd: float = 0.0) -> "Measured":
+    def from_values(cls, values: Sequence[float], source: str, noise_sd: float = 0.0,
+                    parts: Mapping | None = None) -> "Measured":
         v = np.asarray(values, dtype=np.float64)
         v = v[np.isfinite(v)]
         if v.size < 2:
             raise InputError(f"{source}: at least 2 finite measured values are needed, found {v.size}")
-        return cls(v, float(v.mean()), float(v.std(ddof=1)), int(v.size), source, float(noise_sd))
+        kept = {k: np.asarray(x, dtype=np.float64) for k, x in (parts or {}).items()}
+        kept = {k: x[np.isfinite(x)] for k, x in kept.items()}
+        return cls(v, float(v.mean()), float(v.std(ddof=1)), int(v.size), source, float(noise_sd),
+                   {k: x for k, x in kept.items() if x.size >= 2})
 
 
 @dataclass(frozen=True)
@@ -220,6 +234,8 @@ class Study:
                 d["options"] = dict(o.options)
             if o.measured.values is not None:
                 d["data"] = {"values": [float(x) for x in o.measured.values]}
+                if o.measured.parts:
+                    d["data"]["parts"] = {k: [float(x) for x in v] for k, v in o.measured.parts.items()}
             else:
                 d["data"] = {"mean": o.measured.mean, "sd": o.measured.sd, "n": o.measured.n}
             if o.measured.noise_sd > 0:
@@ -275,9 +291,10 @@ def _unit_scale(path: Path, where: str, column: str, data: Mapping) -> float:
                       "the factor to the observable's SI unit")
 
 
-def _measured(path: Path, where: str, data: Any) -> Measured:
+def _measured(path: Path, where: str, data: Any, scene: str = "", observable: str = "",
+              options: Mapping | None = None) -> Measured:
     if not isinstance(data, dict):
-        raise _fail(path, f"{where} must be a table (values, csv + column, or mean + sd + n)")
+        raise _fail(path, f"{where} must be a table (values, csv + column, repose_image, or mean + sd + n)")
     _check_keys(path, where, data, _DATA)
     noise = data.get("measurement_sd", 0.0)
     if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not math.isfinite(noise) or noise < 0:
@@ -288,11 +305,20 @@ def _measured(path: Path, where: str, data: Any) -> Measured:
         if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
             raise _fail(path, f"{where}.values must be a list of numbers")
         scale = _number(path, f"{where}.scale", data.get("scale", 1.0), positive=True)
+        parts = data.get("parts", {})
+        if not isinstance(parts, dict) or not all(
+                isinstance(x, list) and all(isinstance(y, (int, float)) and not isinstance(y, bool) for y in x)
+                for x in parts.values()):
+            raise _fail(path, f"{where}.parts must be a table of observable = [numbers]")
         try:
             return Measured.from_values(np.asarray(v, dtype=np.float64) * scale, f"{path.name} {where}.values",
-                                        noise * scale)
+                                        noise * scale, {k: np.asarray(x, dtype=np.float64) * scale
+                                                        for k, x in parts.items()})
         except InputError as exc:
             raise _fail(path, str(exc)) from None
+    if "repose_image" in data:
+        return _repose_image(path, where, _path(path, data, "repose_image", required=True), scene, observable,
+                             options or {}, noise)
     if "csv" in data:
         csv = _path(path, data, "csv", required=True)
         col = data.get("column")
@@ -323,7 +349,56 @@ def _measured(path: Path, where: str, data: Any) -> Measured:
         mean = _number(path, f"{where}.mean", data["mean"]) * scale
         sd = _number(path, f"{where}.sd", data["sd"], positive=True) * scale
         return Measured(None, mean, sd, int(n), "published summary (mean, SD, n)", noise * scale)
-    raise _fail(path, f"{where}: give values = [...], csv + column, or mean + sd + n")
+    raise _fail(path, f"{where}: give values = [...], csv + column, repose_image = \"photos.json\", or mean + sd + n")
+
+
+def _repose_image(path: Path, where: str, src: Path, scene: str, observable: str, options: Mapping,
+                  noise: float) -> Measured:
+    """The photos' angles from a ``gingercal repose-image`` JSON: one repeat per measured photo, the observable's
+    flank or half of the band, and the other flanks and halves as the parts that localise the gap."""
+    import json
+
+    from gingercal.io.atomic import read_text
+
+    if observable not in REPOSE_IMAGE_FIELDS:
+        raise _fail(path, f"{where}: a repose-image JSON gives {', '.join(REPOSE_IMAGE_FIELDS)}, not {observable!r} "
+                          "(set the observation's observable)")
+    try:
+        doc = json.loads(read_text(src, "repose-image JSON"))
+    except ValueError as exc:
+        raise FileFormatError(f"{src}: not JSON ({exc}); give the file `gingercal repose-image --json` wrote") from None
+    if not isinstance(doc, dict) or doc.get("format") != "gingercal.repose_image" or not isinstance(
+            doc.get("images"), list):
+        raise FileFormatError(f"{src}: not a gingercal.repose_image JSON (format {doc.get('format') if isinstance(doc, dict) else None!r}); "
+                              "give the file `gingercal repose-image --json` wrote")
+    ok = [r for r in doc["images"] if isinstance(r, dict) and r.get("status") == "ok"]
+    bands = {tuple(float(b) for b in r.get("band", ())) for r in ok}
+    if len(bands) > 1:
+        raise FileFormatError(f"{src}: the photos were measured over different bands {sorted(bands)}; measure them "
+                              "in one run of gingercal repose-image")
+    if bands and scene == "repose":
+        from gingercal.scenes.repose import ReposeOptions
+
+        band = next(iter(bands))
+        want = (float(options.get("band_low", ReposeOptions.band_low)),
+                float(options.get("band_high", ReposeOptions.band_high)))
+        if not np.allclose(band, want, atol=1e-9):
+            raise _fail(path, f"{where}: the photos were measured over the band {band[0]:g}-{band[1]:g}, the simulated "
+                              f"pile over {want[0]:g}-{want[1]:g}; set options band_low, band_high to match")
+
+    def value(rec: dict, key: tuple) -> float:
+        for k in key:
+            rec = rec.get(k) if isinstance(rec, dict) else None
+        return float(rec) if isinstance(rec, (int, float)) and not isinstance(rec, bool) else math.nan
+
+    columns = {obs: np.array([value(r, key) for r in ok]) for obs, key in REPOSE_IMAGE_FIELDS.items()}
+    parts = {k: v for k, v in columns.items() if k != observable and k != "angle_image_deg" and np.isfinite(v).any()}
+    failed = len(doc["images"]) - len(ok)
+    source = f"{src.name}: {len(ok)} photo(s) measured" + (f", {failed} failed and left out" if failed else "")
+    try:
+        return Measured.from_values(columns[observable], source, noise, parts)
+    except InputError as exc:
+        raise FileFormatError(f"{src}: {exc}") from None
 
 
 def read_study(path: str | os.PathLike) -> Study:
@@ -437,7 +512,7 @@ def read_study(path: str | os.PathLike) -> Study:
         obs_repeats = o.get("repeats")
         if obs_repeats is not None:
             obs_repeats = _integer(path, f"{where}.repeats (simulation repeats)", obs_repeats, 3)
-        measured = _measured(path, f"{where}.data", o.get("data"))
+        measured = _measured(path, f"{where}.data", o.get("data"), scene, observable, options)
         if statistic != "mean" and measured.values is None:
             raise _fail(path, f"{where}: statistic = \"{statistic}\" needs the repeats (data.values or data.csv), not "
                               "a published mean and SD")

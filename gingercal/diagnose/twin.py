@@ -111,7 +111,14 @@ def make_twin(template: Study | str | os.PathLike, out: str | os.PathLike, effec
         # a mean of zero (a piece that never rebounds) still gets the bench's noise, on the bench's scale
         sd = rel * (abs(mean) if mean != 0 else abs(o.measured.mean))
         noisy = v + np.random.default_rng([int(seed), 17, i]).normal(0.0, 1.0, v.shape) * sd
-        m = Measured.from_values(noisy, f"twin of {o.name}", noise_sd=sd)
+        # the parts that localise within the test (a pile's flanks and halves), where the template's bench has
+        # them: the same relative noise, drawn from streams of their own (the observable's noise stays as it was)
+        parts = {}
+        for j, (k, pv) in enumerate(sorted(ev.parts.get(("truth", o.name), {}).items())):
+            if k in o.measured.parts:
+                pm = float(np.nanmean(pv)) if np.isfinite(pv).any() else 0.0
+                parts[k] = pv + np.random.default_rng([int(seed), 17, i, j + 1]).normal(0.0, 1.0, pv.shape) * rel * abs(pm)
+        m = Measured.from_values(noisy, f"twin of {o.name}", noise_sd=sd, parts=parts)
         obs.append(dataclasses.replace(o, measured=m))
         key[o.name] = {"clean_mean": mean, "clean_sd": float(ok.std(ddof=1)), "noise_sd": sd,
                        "noisy_mean": m.mean, "n": m.n}

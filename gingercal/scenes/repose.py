@@ -47,6 +47,10 @@ OBSERVABLES = {
 PRIMARY = "angle_image_deg"
 MEASURED = "angle_image_deg"
 
+#: Observables that localise a gap within one pile (``gingercal diagnose`` compares them with the photos').
+PARTS = {"angle_image_left_deg": "left flank", "angle_image_right_deg": "right flank",
+         "angle_image_lower_deg": "lower half of the band", "angle_image_upper_deg": "upper half of the band"}
+
 CHECKPOINT_FORMAT = "gingercal.repose.checkpoint"
 
 #: The scene takes every piece at once (not one per repeat) and writes its rendered piles under the run folder.
