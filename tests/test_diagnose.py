@@ -679,3 +679,27 @@ def test_a_pile_twin_runs_through_the_diagnosis_and_localises_within_the_pile(tm
         assert {p["part"] for p in row["parts"]} <= {"left flank", "right flank", "lower half of the band",
                                                      "upper half of the band"} and len(row["parts"]) >= 2
     assert "within pile" in r.stdout + r.stderr and "Within the tests" in (tmp_path / "d" / "report.md").read_text()
+
+
+def test_wall_friction_gives_the_cylinder_a_contact_of_its_own(tmp_path):
+    from gingercal.diagnose.model import ModelSpec, Point, build_context
+    from gingercal.scenes.base import PARTICLE
+
+    _photos_json(tmp_path / "photos.json", [(30, 28, 32, 26), (31, 27, 33, 25)])
+    s = read_study(_pile_study(tmp_path))
+    spec = ModelSpec.of(s, tmp_path / "runs")
+    from gingercal.diagnose.model import observation_key
+
+    key = observation_key(s.observations[0])
+    base = build_context(spec, key, Point("baseline"), 2, 1)
+    ctx = build_context(spec, key, Point("w", "wall_friction", 2.5), 2, 1)
+    steel = base.mats.steel
+    assert base.mats.cylinder is None and ctx.mats.cylinder == len(base.mats.table.solids)
+    mu = base.mats.pair(PARTICLE, steel).sliding_friction
+    assert ctx.mats.pair(PARTICLE, ctx.mats.cylinder).sliding_friction == pytest.approx(2.5 * mu)
+    # the floor keeps the calibrated steel contact, the wall the steel's elastic constants
+    assert ctx.mats.pair(PARTICLE, steel) == base.mats.pair(PARTICLE, steel)
+    assert ctx.mats.table.solids[ctx.mats.cylinder].youngs_modulus == base.mats.table.solids[steel].youngs_modulus
+    # a drop is not a pile: the effect leaves it alone
+    drop = dataclasses.replace(s.observations[0], scene="drop", observable="rebound_height_lowest", options={})
+    assert build_context(spec, observation_key(drop), Point("w", "wall_friction", 2.5), 2, 1).mats.cylinder is None

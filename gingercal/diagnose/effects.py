@@ -225,6 +225,21 @@ def _lift_speed(ctx: RunContext, v: float) -> None:
         ctx.options = dict(ctx.options, lift_speed=float(v))
 
 
+def _wall_friction(ctx: RunContext, f: float) -> None:
+    """The repose cylinder's wall as a solid of its own (the plates' steel), its sliding friction with the
+    particle ``f`` times the particle-steel one; the floor keeps the calibrated contact."""
+    if ctx.scene != "repose" or f == 1.0:
+        return
+    t, steel = ctx.mats.table, ctx.mats.steel
+    wall = dataclasses.replace(t.solids[steel], name=f"{t.solids[steel].name} (cylinder wall)")
+    new = len(t.solids)
+    base = ctx.mats.pair(PARTICLE, steel)
+    pairs = dict(t.pairs)
+    pairs[(min(PARTICLE, new), max(PARTICLE, new))] = dataclasses.replace(
+        base, sliding_friction=base.sliding_friction * float(f))
+    ctx.mats = dataclasses.replace(ctx.mats, table=MaterialTable((*t.solids, wall), pairs), cylinder=new)
+
+
 LIBRARY: dict[str, Effect] = {e.name: e for e in [
     Effect("population", "Shape and size population instead of one template", "dimension_sd", "1 (log-normal SD "
            "of each principal dimension)", 0.0, 0.30, 0.0, "linear", False,
@@ -254,10 +269,15 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in [
            4.0e4, 0.0, "linear", False,
            "Freshly cut, moist ginger sticks a little to steel and to itself: contacts carry an attractive force "
            "proportional to their area, raising sliding angles and piles and killing slow rebounds.", _cohesion),
-    Effect("lift_speed", "Cylinder lift speed and wall friction", "lift_speed", "m/s", 0.05, 1.0, 1.0, "log", False,
-           "A fast lift drags the pile's flanks up the wall and lets it spread dynamically; the bench's lift speed "
-           "and the cylinder wall's friction shape the angle of repose (acts on repose scenes only).", _lift_speed,
-           ("repose",)),
+    Effect("lift_speed", "Cylinder lift speed", "lift_speed", "m/s", 0.05, 1.0, 1.0, "log", False,
+           "The model lifts the cylinder at 1 m/s, as the lab simulated it; a slower bench lift lets a tall fill "
+           "slump as a heap, a fast one releases the column at once and it spreads dynamically, most in a narrow "
+           "cylinder (acts on repose scenes only).", _lift_speed, ("repose",)),
+    Effect("wall_friction", "Cylinder wall friction", "wall_friction_factor", "mu_wall / mu_particle-steel", 0.1,
+           3.0, 1.0, "log", False,
+           "The model's cylinder has the plates' calibrated steel contact; a rough, rusty or sticky wall drags the "
+           "fill's rim up during the lift and a polished one lets it slip, shaping the pile's foot and flanks "
+           "(acts on repose scenes only).", _wall_friction, ("repose",)),
 ]}
 
 

@@ -100,11 +100,15 @@ class SceneMaterials:
         Material id of the steel plates.
     overrides : dict
         Contact properties of the particle-steel pair replaced for this run (e.g. the bench value).
+    cylinder : int or None
+        Material id of the repose cylinder's wall (None: the steel of the plates); the diagnosis's
+        ``wall_friction`` effect gives the wall a contact of its own.
     """
 
     table: MaterialTable
     steel: int
     overrides: dict = field(default_factory=dict)
+    cylinder: int | None = None
 
     def pair(self, a: int, b: int) -> PairSpec:
         return self.table.pairs[(min(a, b), max(a, b))]

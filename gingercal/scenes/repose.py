@@ -233,7 +233,8 @@ def run_repeat(pieces: list[Piece], mats: SceneMaterials, options: ReposeOptions
         state = assemble(templates, np.arange(count), ins.positions, ins.quaternions, material=PARTICLE)
         wall_len = h_ins + 0.05
         floor = Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=mats.steel)
-        cyl = Cylinder((0.0, 0.0, 0.5 * wall_len), (0.0, 0.0, 1.0), R, wall_len, material=mats.steel,
+        cyl = Cylinder((0.0, 0.0, 0.5 * wall_len), (0.0, 0.0, 1.0), R, wall_len,
+                       material=mats.steel if mats.cylinder is None else mats.cylinder,
                        motion=Motion(pivot=(0.0, 0.0, 0.5 * wall_len)))
         settings = scene_engine(engine, mats.table, pieces, mats.steel, options.impact_speed(h_ins),
                                 options.steps_per_contact)
