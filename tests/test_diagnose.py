@@ -614,13 +614,21 @@ def test_a_pile_reads_the_photos_angles_and_keeps_the_flanks_and_halves(tmp_path
     ("band", "measured over the band 0.2-0.8, the simulated pile over 0.15-0.85; set options band_low"),
     ("format", "not a gingercal.repose_image JSON"),
     ("missing", "does not exist"),
+    ("old", "no halves of the band"),
 ])
 def test_a_pile_study_says_what_is_wrong_with_its_photos_in_one_line(tmp_path, case, match):
     _photos_json(tmp_path / "photos.json", [(30, 28, 32, 26), (31, 27, 33, 25)], band=(0.2, 0.8) if case == "band"
                  else (0.15, 0.85))
     if case == "format":
         (tmp_path / "photos.json").write_text(json.dumps({"format": "gingercal.diagnosis", "images": []}))
+    if case == "old":  # a file written before the halves were measured, read for a half
+        doc = json.loads((tmp_path / "photos.json").read_text())
+        for r in doc["images"]:
+            r.pop("halves", None)
+        (tmp_path / "photos.json").write_text(json.dumps(doc))
     kw = {"observable": "pile_height"} if case == "observable" else {}
+    if case == "old":
+        kw["observable"] = "angle_image_upper_deg"
     if case == "missing":
         kw["data"] = 'data = { repose_image = "nope.json" }'
     with pytest.raises((InputError, FileFormatError), match=match):

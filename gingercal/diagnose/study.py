@@ -316,6 +316,8 @@ def _measured(path: Path, where: str, data: Any, scene: str = "", observable: st
                                                         for k, x in parts.items()})
         except InputError as exc:
             raise _fail(path, str(exc)) from None
+    if "parts" in data:
+        raise _fail(path, f"{where}.parts is read only with values = [...] (the repeats the parts belong to)")
     if "repose_image" in data:
         return _repose_image(path, where, _path(path, data, "repose_image", required=True), scene, observable,
                              options or {}, noise)
@@ -372,7 +374,8 @@ def _repose_image(path: Path, where: str, src: Path, scene: str, observable: str
         raise FileFormatError(f"{src}: not a gingercal.repose_image JSON (format {doc.get('format') if isinstance(doc, dict) else None!r}); "
                               "give the file `gingercal repose-image --json` wrote")
     ok = [r for r in doc["images"] if isinstance(r, dict) and r.get("status") == "ok"]
-    bands = {tuple(float(b) for b in r.get("band", ())) for r in ok}
+    bands = {tuple(float(b) for b in r["band"]) for r in ok if isinstance(r.get("band"), list) and len(r["band"]) == 2
+             and all(isinstance(b, (int, float)) for b in r["band"])}
     if len(bands) > 1:
         raise FileFormatError(f"{src}: the photos were measured over different bands {sorted(bands)}; measure them "
                               "in one run of gingercal repose-image")
@@ -392,6 +395,9 @@ def _repose_image(path: Path, where: str, src: Path, scene: str, observable: str
         return float(rec) if isinstance(rec, (int, float)) and not isinstance(rec, bool) else math.nan
 
     columns = {obs: np.array([value(r, key) for r in ok]) for obs, key in REPOSE_IMAGE_FIELDS.items()}
+    if ok and REPOSE_IMAGE_FIELDS[observable][0] == "halves" and not any(isinstance(r.get("halves"), dict) for r in ok):
+        raise FileFormatError(f"{src}: its photos have no halves of the band (written before they were measured); "
+                              "measure them again with gingercal repose-image")
     parts = {k: v for k, v in columns.items() if k != observable and k != "angle_image_deg" and np.isfinite(v).any()}
     failed = len(doc["images"]) - len(ok)
     source = f"{src.name}: {len(ok)} photo(s) measured" + (f", {failed} failed and left out" if failed else "")
