@@ -67,8 +67,6 @@ def gap_chart(diag, path: Path) -> Path:
     ax.axvline(0, color="k", lw=0.8)
     ax.set_xlabel("z = (simulated - measured) / combined SE (clipped at ±30)")
     ax.set_title("Gap per statistic ([H] = held out)")
-    # below the axes: inside, it covered the bars of the last statistics
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, frameon=False)
     if ranking:
         names = [r["effect"] for r in ranking]
         sc = np.array([r["score"] for r in ranking])
@@ -91,6 +89,11 @@ def gap_chart(diag, path: Path) -> Path:
         bx.set_axis_off()
     fig.suptitle(doc["verdict"]["text"][:160] + ("..." if len(doc["verdict"]["text"]) > 160 else ""), fontsize=8)
     fig.tight_layout()
+    # under the figure (the saved image grows to hold it): inside the axes it covered the bars of the last
+    # statistics, just below them it ran into the axis label of a short chart
+    pos = ax.get_position()
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="upper center", ncol=4, frameon=False,
+               bbox_to_anchor=(pos.x0 + 0.5 * pos.width, 0.0))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
