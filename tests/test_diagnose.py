@@ -711,3 +711,46 @@ def test_wall_friction_gives_the_cylinder_a_contact_of_its_own(tmp_path):
     # a drop is not a pile: the effect leaves it alone
     drop = dataclasses.replace(s.observations[0], scene="drop", observable="rebound_height_lowest", options={})
     assert build_context(spec, observation_key(drop), Point("w", "wall_friction", 2.5), 2, 1).mats.cylinder is None
+
+
+def test_the_shipped_pile_template_reads_the_photos_it_names(samples):
+    from gingercal import api
+
+    s = read_study(samples / "diagnose" / "twin_pile.toml")
+    assert [o.name for o in s.observations] == ["pile_90", "pile_60", "pile_45", "pile_75"]
+    assert {o.role for o in s.observations[2:]} == {"holdout"} and all(o.measured.n == 4 for o in s.observations)
+    assert set(s.observations[0].measured.parts) == {"angle_image_left_deg", "angle_image_right_deg",
+                                                     "angle_image_lower_deg", "angle_image_upper_deg"}
+    # piles.json is what repose-image gives on the sample photos today
+    batch = api.repose_image([samples / "photos"])
+    assert [r.measurement.mean_deg for r in batch.images] == pytest.approx(s.observations[0].measured.values.tolist(),
+                                                                          abs=1e-9)
+
+
+def test_a_drop_reads_the_phases_of_its_trajectory_from_the_bench_csv(tmp_path, cli):
+    from gingercal.diagnose.run import within_test
+
+    drop_template(tmp_path, cli)
+    (tmp_path / "cam.csv").write_text("rebound_height_mm,peak_time_s,second_mm\n40,0.090,7.0\n41,0.091,\n39,0.089,7.4\n")
+    text = (tmp_path / "t.toml").read_text()
+    first = text.index("data = {")
+    end = text.index("\n", first)
+    text = text[:first] + 'data = { csv = "cam.csv", column = "rebound_height_mm", parts = { rebound_peak_time = ' \
+        '"peak_time_s", second_rebound_height_lowest = "second_mm" } }' + text[end:]
+    (tmp_path / "t.toml").write_text(text)
+    o = read_study(tmp_path / "t.toml").observations[0]
+    assert o.measured.values.tolist() == pytest.approx([0.040, 0.041, 0.039])
+    # units from the suffixes; a phase the camera missed (an empty cell) is left out of that part only
+    assert o.measured.parts["second_rebound_height_lowest"].tolist() == pytest.approx([0.0070, 0.0074])
+    assert o.measured.parts["rebound_peak_time"].tolist() == pytest.approx([0.090, 0.091, 0.089])
+    rows = within_test(o, {"rebound_peak_time": np.array([0.080, 0.081, 0.079, 0.080]),
+                           "second_rebound_height_lowest": np.array([0.0071, 0.0073, 0.0072, 0.0072])})
+    by = {r["part"]: r for r in rows}
+    assert by["time to the first peak"]["z"] < -5 and abs(by["second rebound"]["z"]) < 1
+    # a part the scene does not have, or a missing column: one line each
+    for parts, match in (('{ time_to_rest = "peak_time_s" }', "not a part of scene drop"),
+                         ('{ rebound_peak_time = "nope_s" }', "no column 'nope_s'")):
+        (tmp_path / "t.toml").write_text(text.replace('{ rebound_peak_time = "peak_time_s", second_rebound_height_lowest '
+                                                      '= "second_mm" }', parts))
+        with pytest.raises((InputError, FileFormatError), match=match):
+            read_study(tmp_path / "t.toml")

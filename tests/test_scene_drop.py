@@ -43,6 +43,24 @@ def test_sphere_rebounds_to_the_height_of_the_contact_law_with_gravity(e):
     assert ref < e
 
 
+def test_the_phases_of_a_sphere_drop_follow_the_contact_law_and_the_ballistics():
+    # the first flight peaks after the contact and a ballistic rise; the second bounce is the contact law's at
+    # the first rebound's landing speed (the ODE of the single contact, with gravity, at that speed)
+    R, hd, e = 0.02, 0.2, 0.439
+    mats = scene_materials(default_materials(), {"restitution": e})
+    piece = pieces_from(ClumpTemplate.sphere(R, GINGER[0]))[0]
+    o = drop.run_repeat(piece, mats, drop.DropOptions(drop_height=hd), EngineSettings(), repeat_rng(3, 0)).observables
+    h1 = o["first_rebound_height_lowest"]
+    assert h1 == o["rebound_height_lowest"]  # a sphere does not rock onto a corner
+    first = integrate_contact(ImpactCase(Body(R, *GINGER), Body(math.inf, math.inf, STEEL_E, STEEL_NU), e, 0.482,
+                                         math.sqrt(2 * 9.81 * hd)), gravity=9.81)
+    # the impact is seen at the first sample with the lowest point at the plate (1 ms samples): within 1 ms
+    assert o["rebound_peak_time"] == pytest.approx(first.contact_time + math.sqrt(2 * h1 / 9.81), abs=1.0e-3)
+    second = integrate_contact(ImpactCase(Body(R, *GINGER), Body(math.inf, math.inf, STEEL_E, STEEL_NU), e, 0.482,
+                                          math.sqrt(2 * 9.81 * h1)), gravity=9.81)
+    assert o["second_rebound_height_lowest"] == pytest.approx(second.restitution_achieved ** 2 * h1, rel=0.02)
+
+
 def test_clump_drop_is_seeded_and_reports_both_heights():
     tpl = ClumpTemplate(np.array([[-0.02, 0, 0], [0.0, 0, 0], [0.02, 0, 0.003]]), np.array([0.012, 0.014, 0.01]),
                         0.03, np.array([2.0e-6, 5.0e-6, 5.5e-6]))

@@ -316,8 +316,8 @@ def _measured(path: Path, where: str, data: Any, scene: str = "", observable: st
                                                         for k, x in parts.items()})
         except InputError as exc:
             raise _fail(path, str(exc)) from None
-    if "parts" in data:
-        raise _fail(path, f"{where}.parts is read only with values = [...] (the repeats the parts belong to)")
+    if "parts" in data and "csv" not in data:
+        raise _fail(path, f"{where}.parts is read only with values = [...] or csv (the repeats the parts belong to)")
     if "repose_image" in data:
         return _repose_image(path, where, _path(path, data, "repose_image", required=True), scene, observable,
                              options or {}, noise)
@@ -332,17 +332,15 @@ def _measured(path: Path, where: str, data: Any, scene: str = "", observable: st
         header = [h.strip() for h in lines[0].split(",")] if lines else []
         if col not in header:
             raise FileFormatError(f"{csv}: no column {col!r}; columns are {', '.join(header) or 'none'}")
-        k = header.index(col)
-        vals = []
-        for i, ln in enumerate(lines[1:], start=2):
-            cells = ln.split(",")
-            try:
-                vals.append(float(cells[k]))
-            except (IndexError, ValueError):
-                raise FileFormatError(f"{csv}: data row {i - 1}, column {col!r}: not a number ({ln.strip()!r})") from None
+        vals = _csv_column(csv, lines, header, col)
         scale = _unit_scale(path, where, col, data)
+        parts = {}
+        for k, pcol in _csv_parts(path, where, data.get("parts", {}), scene, observable).items():
+            if pcol not in header:
+                raise FileFormatError(f"{csv}: no column {pcol!r} (part {k}); columns are {', '.join(header)}")
+            parts[k] = _csv_column(csv, lines, header, pcol, empty_ok=True) * _unit_scale(path, f"{where}.parts.{k}", pcol, {})
         try:
-            return Measured.from_values(np.asarray(vals) * scale, f"{csv.name} column {col}", noise * scale)
+            return Measured.from_values(vals * scale, f"{csv.name} column {col}", noise * scale, parts)
         except InputError as exc:
             raise FileFormatError(f"{csv}: {exc}") from None
     if {"mean", "sd", "n"} <= set(data):
@@ -352,6 +350,35 @@ def _measured(path: Path, where: str, data: Any, scene: str = "", observable: st
         sd = _number(path, f"{where}.sd", data["sd"], positive=True) * scale
         return Measured(None, mean, sd, int(n), "published summary (mean, SD, n)", noise * scale)
     raise _fail(path, f"{where}: give values = [...], csv + column, repose_image = \"photos.json\", or mean + sd + n")
+
+
+def _csv_column(csv: Path, lines: list, header: list, col: str, empty_ok: bool = False) -> np.ndarray:
+    """Column ``col`` of a bench CSV's data rows (``empty_ok``: an empty cell is NaN, a repeat where a part
+    was not measured)."""
+    k = header.index(col)
+    vals = []
+    for i, ln in enumerate(lines[1:], start=2):
+        cells = ln.split(",")
+        try:
+            cell = cells[k].strip() if k < len(cells) else ""
+            vals.append(math.nan if cell == "" and empty_ok else float(cell))
+        except (IndexError, ValueError):
+            raise FileFormatError(f"{csv}: data row {i - 1}, column {col!r}: not a number ({ln.strip()!r})") from None
+    return np.asarray(vals, dtype=np.float64)
+
+
+def _csv_parts(path: Path, where: str, parts: Any, scene: str, observable: str) -> dict:
+    """``parts = { observable = "column" }`` of a CSV observation, checked against the scene's parts."""
+    from gingercal.scenes.runner import get_scene
+
+    if not isinstance(parts, dict) or not all(isinstance(c, str) for c in parts.values()):
+        raise _fail(path, f"{where}.parts must be a table of scene observable = \"CSV column\"")
+    known = getattr(get_scene(scene)[0], "PARTS", {}) if scene else {}
+    for k in parts:
+        if k not in known or k == observable:
+            raise _fail(path, f"{where}.parts: {k!r} is not a part of scene {scene} that localises {observable}; "
+                              f"it has {', '.join(x for x in known if x != observable) or 'none'}")
+    return dict(parts)
 
 
 def _repose_image(path: Path, where: str, src: Path, scene: str, observable: str, options: Mapping,

@@ -31,12 +31,23 @@ OBSERVABLES = {
     "apparent_restitution_lowest": ("1", "sqrt(h_r / h_d) of the lowest point (the bench formula)"),
     "apparent_restitution_com": ("1", "sqrt(h_r / h_d) of the centre of mass"),
     "impact_speed": ("m/s", "speed of the centre of mass at the last sample before the first impact"),
+    "rebound_peak_time": ("s", "time from the first impact to the peak of the first rebound of the lowest point "
+                               "(NaN: it never rose 0.1 mm)"),
+    "first_rebound_height_lowest": ("m", "peak height of the lowest point in the first flight after the impact (a "
+                                         "piece that rocks onto a corner may rise higher later)"),
+    "second_rebound_height_lowest": ("m", "peak height of the lowest point after it next came back to the plate "
+                                          "(0: no second flight)"),
     "time_to_rest": ("s", "simulated time from release to rest (NaN if the run hit max_time)"),
 }
 
 #: The observable compared with the bench, and the bench quantity it matches.
 PRIMARY = "apparent_restitution_lowest"
 MEASURED = "rebound_height_lowest"
+
+#: The phases of the trajectory that localise a gap within a drop (a high-speed camera sees them), for
+#: ``gingercal diagnose``: how soon and how high the first flight peaks, and what the second bounce gives.
+PARTS = {"first_rebound_height_lowest": "first flight's peak", "rebound_peak_time": "time to the first peak",
+         "second_rebound_height_lowest": "second rebound"}
 
 
 @dataclass(frozen=True)
@@ -150,11 +161,14 @@ def run_repeat(piece: Piece, mats: SceneMaterials, options: DropOptions, engine:
     h_low = 0.0
     h_com = -math.inf
     t_rest = math.nan
+    phases = _Phases()
     drv.phase = "rebounding"
     while t_impact is not None and sim.time - t_impact < options.max_time_after_impact:
         drv.advance()
         x, r = sphere_world(sim)
-        h_low = max(h_low, float(np.min(x[:, 2] - r)))
+        z_low = float(np.min(x[:, 2] - r))
+        h_low = max(h_low, z_low)
+        phases.update(z_low, sim.time - t_impact)
         h_com = max(h_com, float(sim.a["cpos"][0, 2]) - z_com_impact)
         if sim.a["cpos"][0, 2] < -0.5:
             flags.append("fell off the plate")
@@ -172,6 +186,37 @@ def run_repeat(piece: Piece, mats: SceneMaterials, options: DropOptions, engine:
         "apparent_restitution_com": math.sqrt(h_com / hd),
         "impact_speed": v_impact,
         "time_to_rest": t_rest,
+        "rebound_peak_time": phases.t_peak,
+        "first_rebound_height_lowest": phases.peak,
+        "second_rebound_height_lowest": phases.second,
     }
     info = run_info(sim, drv) | {"time_step": sim.dt, "rayleigh_time_step": sim.rayleigh_dt}
     return RepeatResult(repeat, piece.name, obs, tuple(flags), tuple(float(v) for v in q), info)
+
+
+class _Phases:
+    """The first flight and the second rebound of the lowest point, from its sampled height after the impact.
+
+    The first flight peaks where the height stops rising; the piece is back on the plate once the height falls
+    below 5 % of that peak (at least 0.05 mm); the highest point after that is the second rebound.
+    """
+
+    LIFT = 1.0e-4     # m: a first rise below this is no flight (rebound_peak_time NaN)
+
+    def __init__(self) -> None:
+        self.peak = 0.0
+        self.t_peak = math.nan
+        self.second = 0.0
+        self.landed = False
+
+    def update(self, z: float, t: float) -> None:
+        if not self.landed:
+            if z > self.peak:
+                self.peak = z
+                if z >= self.LIFT:
+                    self.t_peak = t
+            elif self.peak >= self.LIFT and z <= max(0.05 * self.peak, 5.0e-5):
+                self.landed = True
+        else:
+            self.second = max(self.second, z)
+
