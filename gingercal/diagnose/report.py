@@ -47,7 +47,9 @@ def gap_chart(diag, path: Path) -> Path:
     rows = doc["gap_budget"]
     labels = [r["statistic"] + (" [H]" if r["role"] == "holdout" else "") for r in rows]
     series = [("baseline (calibrated)", [r["z"] for r in rows]),
-              ("baseline re-fitted", [r["after_refit_z"] for r in rows])]
+              ("baseline re-fitted" + (" (simulated at its fit)" if rows and all(r.get("after_refit_simulated")
+                                                                       for r in rows) else " (surrogate)"),
+               [r["after_refit_z"] for r in rows])]
     for e, v in list(doc["verification"].items()):
         if e != "baseline_refit":
             series.append((f"{e} (simulated at fit)", [a["z"] for a in v["after"]]))

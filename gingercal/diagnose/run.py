@@ -717,9 +717,14 @@ def _gap_budget(study, defs, y, sig, y0, se0, base_fit, fits, verified, measured
                "z": gap / comb if comb > 0 else math.inf, "z_measured": gap / sig[k] if sig[k] > 0 else math.inf,
                "share": (gap ** 2 / comb ** 2) / total if total > 0 and comb > 0 else math.nan,
                "noise": {"measurement_se": float(sig[k]), "simulation_se": float(se0[k])},
-               "after_refit_z": float(-base_fit.z[k])}
+               "after_refit_z": float(-base_fit.z[k]), "after_refit_surrogate_z": float(-base_fit.z[k]),
+               "after_refit_simulated": False}
         if "baseline_refit" in verified:
             row["noise"]["surrogate_error_z"] = float(verified["baseline_refit"]["surrogate_z"][k])
+            # the re-fitted baseline as simulated at its fit: the linear surrogate of the twin of a slow lift
+            # said the re-fitted frictions closed the 45 mm pile (z -1.8); simulated there it stayed at -10
+            row["after_refit_z"] = float(-verified["baseline_refit"]["z_after"][k])
+            row["after_refit_simulated"] = True
         if d.location and o.measured.values is not None:
             row["distribution"] = A.localise(o.measured.values, res[("baseline", o.name)], rng)
         if d.location and o.measured.parts:
