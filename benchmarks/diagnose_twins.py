@@ -13,6 +13,11 @@ verdict, where the withheld effect ranked, its strength estimate and 95 % CI, an
 
 A case is EFFECT (at its strength below, twin seed 11), EFFECT=STRENGTH, none:SEED or EFFECT:SEED.
 
+The pile effects (lift_speed, wall_friction act on repose scenes only) have a template of their own:
+
+    .venv/bin/python benchmarks/diagnose_twins.py --template samples/diagnose/twin_pile.toml --out results/ptwins \
+        --cases lift_speed=0.1,none:0,none:1 --verify 3 --workers 2
+
 Acceptance of issue 8: six effects ranked first in >= 5, held-out gap -70 % or more, strength inside the CI;
 null twins "no significant gap" in >= 4 of 5 seeds; the out-of-library twin not confidently misattributed.
 """
