@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -81,7 +82,7 @@ def _halves_record(m) -> dict[str, Any]:
         mean = m.half_deg(half)
         out[half] = {"band": band, "left_deg": None if left is None else left.angle_deg,
                      "right_deg": None if right is None else right.angle_deg,
-                     "mean_deg": None if mean != mean else mean}
+                     "mean_deg": None if math.isnan(mean) else mean}
     return out
 
 
