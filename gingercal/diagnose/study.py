@@ -385,21 +385,16 @@ def _repose_image(path: Path, where: str, src: Path, scene: str, observable: str
                   noise: float) -> Measured:
     """The photos' angles from a ``gingercal repose-image`` JSON: one repeat per measured photo, the observable's
     flank or half of the band, and the other flanks and halves as the parts that localise the gap."""
-    import json
-
-    from gingercal.io.atomic import read_text
+    from gingercal.imaging.report import FORMAT as REPOSE_IMAGE_FORMAT
+    from gingercal.io.atomic import read_json
 
     if observable not in REPOSE_IMAGE_FIELDS:
         raise _fail(path, f"{where}: a repose-image JSON gives {', '.join(REPOSE_IMAGE_FIELDS)}, not {observable!r} "
                           "(set the observation's observable)")
-    try:
-        doc = json.loads(read_text(src, "repose-image JSON"))
-    except ValueError as exc:
-        raise FileFormatError(f"{src}: not JSON ({exc}); give the file `gingercal repose-image --json` wrote") from None
-    if not isinstance(doc, dict) or doc.get("format") != "gingercal.repose_image" or not isinstance(
-            doc.get("images"), list):
-        raise FileFormatError(f"{src}: not a gingercal.repose_image JSON (format {doc.get('format') if isinstance(doc, dict) else None!r}); "
-                              "give the file `gingercal repose-image --json` wrote")
+    doc = read_json(src)
+    if doc.get("format") != REPOSE_IMAGE_FORMAT or not isinstance(doc.get("images"), list):
+        raise FileFormatError(f"{src}: not a {REPOSE_IMAGE_FORMAT} JSON (format {doc.get('format')!r}); give the file "
+                              "`gingercal repose-image --json` wrote")
     ok = [r for r in doc["images"] if isinstance(r, dict) and r.get("status") == "ok"]
     bands = {tuple(float(b) for b in r["band"]) for r in ok if isinstance(r.get("band"), list) and len(r["band"]) == 2
              and all(isinstance(b, (int, float)) for b in r["band"])}
