@@ -339,3 +339,69 @@ def test_neighbour_capacity_grows_inside_a_run():
     st = spheres(pos, 0.003, SOFT.density)
     sim = Simulation(st, table(), [], EngineSettings(gravity=(0.0, 0.0, 0.0), skin=0.01))
     assert sim.a["pair_j"].shape[0] >= sim.a["row_start"][-1] > 8 * 150
+
+
+def _sphere_pile(seed=4, n=180):
+    # single spheres (csph = 1) and a few three-sphere clumps dropped into a cylinder on a plane
+    rng = np.random.default_rng(seed)
+    side = 6
+    g = (np.arange(side) - (side - 1) / 2) * 0.0085
+    pos = np.stack(np.meshgrid(g, g, np.arange(6) * 0.0085 + 0.005, indexing="ij"), -1).reshape(-1, 3)[:n]
+    pos += rng.uniform(-0.0008, 0.0008, pos.shape)
+    tpl = [ClumpTemplate.sphere(0.004, SOFT.density),
+           ClumpTemplate(np.array([[0.002, 0, 0], [-0.002, 0, 0], [0, 0.0015, 0]]), np.array([0.003, 0.003, 0.002]),
+                         3e-4, np.array([6e-10, 9e-10, 1.2e-9]))]
+    kind = (rng.uniform(size=n) < 0.1).astype(np.int64)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    state = assemble(tpl, kind, pos, q, rng.normal(0, 0.2, (n, 3)), rng.normal(0, 20.0, (n, 3)))
+    walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0)), Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1)]
+    return state, walls
+
+
+@pytest.mark.parametrize("model", ["cdt", "epsd"])
+def test_the_sphere_path_matches_the_general_clump_path(model):
+    # a clump of one sphere at its centre of mass is placed at the clump's position and its contacts
+    # take the lever arm from the contact geometry; the general path (csph = 0) rotates its zero offset
+    # and measures the arm: the same physics, to round-off
+    state, walls = _sphere_pile()
+    s = EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model=model, parallel=False)
+    fast = Simulation(state, table(mur=0.2), walls, s)
+    assert 0 < int(fast.a["csph"].sum()) < state.n_clumps  # spheres marked, the clumps not
+    general = Simulation(state, table(mur=0.2), walls, s)
+    general.a["csph"][:] = 0
+    for sim in (fast, general):
+        sim.run(250)  # the piles part by chaos later (cdt: 1e-5 m by step 750), round-off apart until then
+    assert fast.contact_count() > 40 and int(fast.a["wall_start"][-1]) > 20
+    assert np.allclose(fast.a["cpos"], general.a["cpos"], rtol=0, atol=1e-13)
+    assert np.allclose(fast.a["cw"], general.a["cw"], rtol=0, atol=1e-9 * np.abs(general.a["cw"]).max())
+    ef, eg = fast.energy(), general.energy()
+    assert math.isclose(ef["dissipated_rolling"], eg["dissipated_rolling"], rel_tol=1e-12)
+    assert ef["dissipated_rolling"] > 0
+
+
+def test_a_single_sphere_off_its_centre_of_mass_keeps_the_general_path():
+    st = spheres(np.array([[0.0, 0.0, 0.01], [0.02, 0.0, 0.01]]), 0.004, SOFT.density)
+    st.sphere_offset[1] = (0.001, 0.0, 0.0)  # an eccentric sphere: its centre is not the clump's position
+    sim = Simulation(st, table(), [], EngineSettings(gravity=(0.0, 0.0, 0.0)))
+    assert sim.a["csph"].tolist() == [1, 0]
+    assert np.allclose(sim.sphere_positions()[1], [0.021, 0.0, 0.01])
+
+
+def test_parallel_rebuild_with_walls_is_bit_identical_to_the_serial_one():
+    # the parallel rebuild scans pairs and wall candidates once into arenas (tlist, wscratch), the
+    # serial one with running offsets: the same lists, histories and trajectories
+    state, walls = _sphere_pile(seed=9)
+    runs = []
+    for par in (False, True):
+        sim = Simulation(state, table(mur=0.2), walls, EngineSettings(gravity=(0.0, 0.0, -60.0), parallel=par))
+        sim.run(400)
+        runs.append(sim)
+    ser, par = runs
+    assert ser.rebuilds > 5 and int(ser.a["wall_start"][-1]) > 20
+    n, nw = int(ser.a["row_start"][-1]), int(ser.a["wall_start"][-1])
+    for k in ("cpos", "cquat", "cvel", "cL", "esph"):
+        assert np.array_equal(ser.a[k], par.a[k]), k
+    for k, lim in (("pair_j", n), ("ht", n), ("wall_k", nw), ("wht", nw)):
+        assert np.array_equal(ser.a[k][:lim], par.a[k][:lim]), k
+    assert np.array_equal(ser.a["wall_start"], par.a["wall_start"])

@@ -77,6 +77,7 @@ def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial):
         wall_type=zi(0), wall_body=zi(0), wall_geom=z(0, 16), body_rot=z(0, 3, 3), body_pivot0=z(0, 3),
         body_pivot=z(0, 3), build_rot=z(0, 3, 3), build_pivot=z(0, 3), reach=z(0), wcounts=zi(m), wall_start=zi(m + 1),
         wall_k=zi32(1), wht=z(1, 3), whr=z(1, 3), old_wstart=zi(m + 1), old_wk=zi32(1), old_wht=z(1, 3), old_whr=z(1, 3),
+        wscratch=zi32(m + 2),
         sx_build=z(m, 3), wplain=zi(0), wsph=zi(0), wsph_x=z(0, 3), wgrid=z(7), wcell_of=zi(0), wcell_start=zi(65),
         wcell_list=zi(0), wcell_xyz=zi(0, 3), rolling_hist=False, info=info)
     status = kernel(**args)

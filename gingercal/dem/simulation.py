@@ -36,14 +36,15 @@ CHECKPOINT_FORMAT = "gingercal.dem.checkpoint"
 CHECKPOINT_VERSION = 1
 
 # The order of run_steps' array arguments after the scalars; checkpoints store exactly these.
-_CLUMP = ("cpos", "cquat", "cvel", "cL", "cmass", "cinertia", "cforce", "ctorque", "cw", "cdisp", "clump_start")
+_CLUMP = ("cpos", "cquat", "cvel", "cL", "cmass", "cinertia", "cforce", "ctorque", "cw", "cdisp", "clump_start", "cwn",
+          "csph")
 _SPHERE = ("sclump", "soffset", "sr", "smat", "sx", "sx_build", "sf", "st", "esph")
 _NEIGH = ("grid", "cell_of", "cell_start", "cell_list", "cell_xyz", "counts", "row_start", "pair_j", "ht", "hr", "pair_f",
           "pair_tj", "old_start", "old_j", "old_ht", "old_hr", "tcount", "tstart", "tlist")
 _WALL = ("wall_type", "wall_body", "wall_mat", "wall_geom", "body_rot", "body_pivot0", "body_pivot", "body_vel",
          "body_omega", "build_rot", "build_pivot", "reach", "wcounts", "wall_start", "wall_k", "wht", "whr",
-         "old_wstart", "old_wk", "old_wht", "old_whr", "wact", "wplain", "wsph", "wsph_x", "wgrid", "wcell_of",
-         "wcell_start", "wcell_list", "wcell_xyz")
+         "old_wstart", "old_wk", "old_wht", "old_whr", "wact", "wscratch", "wplain", "wsph", "wsph_x", "wgrid",
+         "wcell_of", "wcell_start", "wcell_list", "wcell_xyz")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
@@ -96,6 +97,20 @@ class Simulation:
                 self.a.update(self._wall_index(self.a["wall_type"]))
             if "order" not in self.a:  # a checkpoint from before the spatial order: the input's
                 self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
+            m = self.a["sr"].shape[0]
+            cap = self.a["pair_j"].shape[0]
+            if self.a["tlist"].shape[0] < cap + cap // 4 + m + 1:  # from before tlist held the scan's arenas
+                t = np.zeros(cap + cap // 4 + m + 1, dtype=np.int32)
+                t[: self.a["tlist"].shape[0]] = self.a["tlist"]
+                self.a["tlist"] = t
+            if "wscratch" not in self.a:  # a checkpoint from before the one-pass wall scan
+                cap = self.a["wall_k"].shape[0]
+                self.a["wscratch"] = np.zeros(cap + cap // 4 + m + 1, dtype=np.int32)
+            if "csph" not in self.a:  # a checkpoint from before the sphere path (cwn is rewritten with cw)
+                self.a["csph"] = self._sphere_clumps(self.a["clump_start"], self.a["soffset"])
+                w = self.a["cw"]
+                ww = np.einsum("ij,ij->i", w, w)
+                self.a["cwn"] = np.where(ww > 0, 1.0 / np.sqrt(np.where(ww > 0, ww, 1.0)), 0.0)
             self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
@@ -212,6 +227,8 @@ class Simulation:
             a[k] = np.zeros((n, 3))
         a["cdisp"] = np.zeros(n)
         a["clump_start"] = state.clump_start.copy()
+        a["cwn"] = np.zeros(n)  # 1/|ω| of each clump, written with cw
+        a["csph"] = self._sphere_clumps(state.clump_start, state.sphere_offset)
         a["sclump"] = state.sphere_clump.copy()
         a["soffset"] = state.sphere_offset.copy()
         a["sr"] = state.sphere_radius.copy()
@@ -247,6 +264,14 @@ class Simulation:
             a[k] = np.ascontiguousarray(tab[k], dtype=f8)
         return a
 
+    @staticmethod
+    def _sphere_clumps(clump_start: np.ndarray, offset: np.ndarray) -> np.ndarray:
+        # 1 for a clump of one sphere at its centre of mass: the kernels place it at the clump's position and
+        # take its contacts' lever arms from the contact geometry (no rotation of an offset, no square root)
+        single = np.diff(clump_start) == 1
+        at_com = np.all(offset[clump_start[:-1]] == 0.0, axis=1)
+        return (single & at_com).astype(np.int8)
+
     def _history_width(self) -> int:
         # tangential ξ (3), plus the approach speed at first overlap with speed-dependent restitution
         return 4 if self.settings.restitution_speed_exponent > 0 else 3
@@ -254,10 +279,13 @@ class Simulation:
     @staticmethod
     def _alloc_pairs(a: dict, cap: int, rolling_hist: bool, hist_w: int = 3, keep: bool = False) -> None:
         # Growth keeps the live part of the current lists (the rebuild reads them as the old lists).
+        # tlist (the transposed index) is also the parallel rebuild's scratch: its one-pass scan needs
+        # 5/4 of the current pairs plus a slot a row (neighbours.arena_size), else it scans twice.
+        arena = cap + cap // 4 + a["sr"].shape[0] + 1
         new = {"pair_j": np.zeros(cap, dtype=np.int32), "ht": np.zeros((cap, hist_w)), "pair_f": np.zeros((cap, 3)),
                "pair_tj": np.zeros((cap, 3)), "old_j": np.zeros(cap, dtype=np.int32),
                "old_ht": np.zeros((cap, hist_w)),
-               "tlist": np.zeros(cap, dtype=np.int32),
+               "tlist": np.zeros(arena, dtype=np.int32),
                "hr": np.zeros((cap if rolling_hist else 1, 3)), "old_hr": np.zeros((cap if rolling_hist else 1, 3))}
         if keep:
             for k, v in new.items():
@@ -267,8 +295,10 @@ class Simulation:
 
     @staticmethod
     def _alloc_walls(a: dict, cap: int, rolling_hist: bool, hist_w: int = 3, keep: bool = False) -> None:
+        # wscratch: the parallel rebuild's one-pass wall scan (as tlist for the pairs)
         new = {"wall_k": np.zeros(cap, dtype=np.int32), "wht": np.zeros((cap, hist_w)),
                "wact": np.zeros(cap, dtype=np.int8),
+               "wscratch": np.zeros(cap + cap // 4 + a["sr"].shape[0] + 1, dtype=np.int32),
                "old_wk": np.zeros(cap, dtype=np.int32), "old_wht": np.zeros((cap, hist_w)),
                "whr": np.zeros((cap if rolling_hist else 1, 3)), "old_whr": np.zeros((cap if rolling_hist else 1, 3))}
         if keep:

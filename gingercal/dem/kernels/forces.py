@@ -41,8 +41,8 @@ def long_axis(cquat, c):
 
 
 @njit(**NJIT_PARALLEL)
-def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f,
-                pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
+def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start, pair_j, ht, hr,
+                pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
                 epsd_damping, dt, rolling_hist, alpha, vref, kappa):
     """Forces of every sphere–sphere pair.
 
@@ -51,7 +51,9 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
     the dissipated energies of row i to ``esph[i, 0:3]`` (damping, friction, rolling), J.
     ``cohesion`` and ``restitution`` are (nmat, nmat) tables (Pa, 1); ``alpha`` > 0 switches on the
     speed-dependent restitution (the pair's approach speed at first overlap in ``ht[p, 3]``), with
-    reference speed ``vref`` (m/s); ``kappa`` != 1 the anisotropic friction.
+    reference speed ``vref`` (m/s); ``kappa`` != 1 the anisotropic friction.  ``cwn`` holds each
+    clump's 1/|ω| (0 at rest), ``csph`` marks the clumps of one sphere at their centre of mass (lever
+    arm = the sphere's distance to the contact point; see integrate.place_spheres).
     """
     # blocks of rows with equal work (row_block: a half list's rows are not)
     for blk in prange(ROW_BLOCKS):
@@ -128,23 +130,31 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, ro
                 if mur > 0.0:
                     armi = armj = 0.0
                     if model != CDT_LIGGGHTS:  # LIGGGHTS' variant uses the reduced radius, not the arms
-                        armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                        armj = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-                    Sn = 0.0
-                    Ir = 0.0
-                    if model == EPSD:
-                        Ii = (cinertia[ci, 0] + cinertia[ci, 1] + cinertia[ci, 2]) / 3.0 + cmass[ci] * armi * armi
-                        Ij = (cinertia[cj, 0] + cinertia[cj, 1] + cinertia[cj, 2]) / 3.0 + cmass[cj] * armj * armj
-                        Sn = 2.0 * Es * math.sqrt(Rs * delta)
-                        Ir = Ii * Ij / (Ii + Ij)
-                    k = p if rolling_hist else 0
-                    ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
-                        model, mur, fne, nx, ny, nz, cw[ci, 0], cw[ci, 1], cw[ci, 2], cw[cj, 0], cw[cj, 1],
-                        cw[cj, 2], armi, armj, Rs, Sn, Ir, epsd_damping, dt, hr[k, 0], hr[k, 1], hr[k, 2])
-                    if rolling_hist:
-                        hr[p, 0] = g0
-                        hr[p, 1] = g1
-                        hr[p, 2] = g2
+                        # a sphere at its clump's centre of mass: the arm is its centre's distance ai (aj)
+                        armi = ai if csph[ci] else math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                        armj = aj if csph[cj] else math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+                    if model == CDT:
+                        # rolling_torque's constant torque -μ_r F_n^e arm ω̂, with 1/|ω| once per clump (cwn)
+                        sr_i = -mur * fne * armi * cwn[ci]
+                        sr_j = -mur * fne * armj * cwn[cj]
+                        ri0, ri1, ri2 = sr_i * cw[ci, 0], sr_i * cw[ci, 1], sr_i * cw[ci, 2]
+                        rj0, rj1, rj2 = sr_j * cw[cj, 0], sr_j * cw[cj, 1], sr_j * cw[cj, 2]
+                    else:
+                        Sn = 0.0
+                        Ir = 0.0
+                        if model == EPSD:
+                            Ii = (cinertia[ci, 0] + cinertia[ci, 1] + cinertia[ci, 2]) / 3.0 + cmass[ci] * armi * armi
+                            Ij = (cinertia[cj, 0] + cinertia[cj, 1] + cinertia[cj, 2]) / 3.0 + cmass[cj] * armj * armj
+                            Sn = 2.0 * Es * math.sqrt(Rs * delta)
+                            Ir = Ii * Ij / (Ii + Ij)
+                        k = p if rolling_hist else 0
+                        ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
+                            model, mur, fne, nx, ny, nz, cw[ci, 0], cw[ci, 1], cw[ci, 2], cw[cj, 0], cw[cj, 1],
+                            cw[cj, 2], armi, armj, Rs, Sn, Ir, epsd_damping, dt, hr[k, 0], hr[k, 1], hr[k, 2])
+                        if rolling_hist:
+                            hr[p, 0] = g0
+                            hr[p, 1] = g1
+                            hr[p, 2] = g2
                     er -= (ri0 * cw[ci, 0] + ri1 * cw[ci, 1] + ri2 * cw[ci, 2]
                            + rj0 * cw[cj, 0] + rj1 * cw[cj, 1] + rj2 * cw[cj, 2]) * dt
                 ed += e_d
@@ -223,7 +233,8 @@ def _no_history(h, q):
 
 
 @njit(**NJIT_PARALLEL)
-def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f, pair_tj,
+def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart, tlist, pair_f,
+                       pair_tj,
                        wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot,
                        body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r,
                        cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa,
@@ -361,18 +372,23 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, ciner
                 wht[q, 2] = h2
                 armi = Ii = Sn = 0.0
                 if model != CDT_LIGGGHTS:
-                    armi = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                if model == EPSD:
-                    Ii = (cinertia[c, 0] + cinertia[c, 1] + cinertia[c, 2]) / 3.0 + cmass[c] * armi * armi
-                    Sn = 2.0 * Es * math.sqrt(Rs * delta)
-                k = q if rolling_hist else 0
-                ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
-                    model, mu_r[mi, mj], fne, nx, ny, nz, cw[c, 0], cw[c, 1], cw[c, 2], ww0, ww1, ww2, armi, -1.0, Rs, Sn,
-                    Ii, epsd_damping, dt, whr[k, 0], whr[k, 1], whr[k, 2])
-                if rolling_hist:
-                    whr[q, 0] = g0
-                    whr[q, 1] = g1
-                    whr[q, 2] = g2
+                    armi = ai if csph[c] else math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                if model == CDT:
+                    # as in pair_forces: the wall gets no torque; 1/|ω| from cwn
+                    sr_i = -mu_r[mi, mj] * fne * armi * cwn[c]
+                    ri0, ri1, ri2 = sr_i * cw[c, 0], sr_i * cw[c, 1], sr_i * cw[c, 2]
+                else:
+                    if model == EPSD:
+                        Ii = (cinertia[c, 0] + cinertia[c, 1] + cinertia[c, 2]) / 3.0 + cmass[c] * armi * armi
+                        Sn = 2.0 * Es * math.sqrt(Rs * delta)
+                    k = q if rolling_hist else 0
+                    ri0, ri1, ri2, rj0, rj1, rj2, g0, g1, g2 = rolling_torque(
+                        model, mu_r[mi, mj], fne, nx, ny, nz, cw[c, 0], cw[c, 1], cw[c, 2], ww0, ww1, ww2, armi, -1.0,
+                        Rs, Sn, Ii, epsd_damping, dt, whr[k, 0], whr[k, 1], whr[k, 2])
+                    if rolling_hist:
+                        whr[q, 0] = g0
+                        whr[q, 1] = g1
+                        whr[q, 2] = g2
                 wall_rot_work = 0.0
                 if model != CDT:
                     wall_rot_work = ri0 * ww0 + ri1 * ww1 + ri2 * ww2

@@ -18,14 +18,29 @@ from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
 @njit(**NJIT, inline="always")
-def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp):
-    # world angular velocity of clump c, its sphere centres and their largest squared displacement
-    # since the last build (inlined into the loops over clumps: no call, no reference counts)
+def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp):
+    # world angular velocity of clump c and its inverse length, its sphere centres and their largest
+    # squared displacement since the last build (inlined into the loops over clumps: no call, no
+    # reference counts)
     w0, w1, w2 = quat_rotate(q0, q1, q2, q3, cL[c, 0] / cinertia[c, 0], cL[c, 1] / cinertia[c, 1],
                              cL[c, 2] / cinertia[c, 2])
     cw[c, 0] = w0
     cw[c, 1] = w1
     cw[c, 2] = w2
+    ww = w0 * w0 + w1 * w1 + w2 * w2
+    # 1/|ω|, read by every contact of the clump (the constant-torque rolling direction ω̂): once per clump
+    cwn[c] = 1.0 / math.sqrt(ww) if ww > 0.0 else 0.0
+    if csph[c]:
+        # a sphere at its centre of mass: its centre is the clump's position, no rotation of an offset
+        s = clump_start[c]
+        d0 = cpos[c, 0] - sx_build[s, 0]
+        d1 = cpos[c, 1] - sx_build[s, 1]
+        d2 = cpos[c, 2] - sx_build[s, 2]
+        sx[s, 0] = cpos[c, 0]
+        sx[s, 1] = cpos[c, 1]
+        sx[s, 2] = cpos[c, 2]
+        cdisp[c] = d0 * d0 + d1 * d1 + d2 * d2
+        return
     best = 0.0
     for s in range(clump_start[c], clump_start[c + 1]):
         o0, o1, o2 = quat_rotate(q0, q1, q2, q3, soffset[s, 0], soffset[s, 1], soffset[s, 2])
@@ -40,8 +55,8 @@ def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, clump_start, soffset
 
 
 @njit(**NJIT_PARALLEL)
-def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, clump_start, soffset, sx,
-                     sx_build, cdisp):
+def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start, soffset,
+                     sx, sx_build, cdisp):
     """Half kick with the stored force / world torque, drift, free rotation (in place), then the
     clump's sphere centres as :func:`place_spheres` (one pass over the clumps instead of two)."""
     n = cpos.shape[0]
@@ -66,17 +81,19 @@ def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt
         cL[c, 0] = L0
         cL[c, 1] = L1
         cL[c, 2] = L2
-        _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp)
+        _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp)
 
 
 @njit(**NJIT_PARALLEL)
-def place_spheres(cpos, cquat, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp):
-    """World sphere centres, world angular velocities of the clumps, and each clump's largest
-    squared sphere displacement since the last neighbour-list build (``cdisp``, m²)."""
+def place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp):
+    """World sphere centres, world angular velocities of the clumps (``cw``) and their inverse lengths
+    (``cwn``, 0 at rest), and each clump's largest squared sphere displacement since the last
+    neighbour-list build (``cdisp``, m²).  ``csph[c]`` = 1 marks a clump of one sphere at its centre of
+    mass (its centre is the clump's position)."""
     n = cpos.shape[0]
     for c in prange(n):
-        _place_clump(c, cquat[c, 0], cquat[c, 1], cquat[c, 2], cquat[c, 3], cpos, cL, cinertia, cw, clump_start,
-                     soffset, sx, sx_build, cdisp)
+        _place_clump(c, cquat[c, 0], cquat[c, 1], cquat[c, 2], cquat[c, 3], cpos, cL, cinertia, cw, cwn, csph,
+                     clump_start, soffset, sx, sx_build, cdisp)
 
 
 @njit(**NJIT)

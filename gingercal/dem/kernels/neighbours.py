@@ -502,6 +502,22 @@ def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0
                                   wall_k, 0, 0, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
 
 
+@njit(**NJIT_PARALLEL)
+def wall_scan_arena(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, counts, row_start,
+                    scratch, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+    """:func:`pair_scan_arena` for the wall candidates: one pass into scratch arenas laid out by the
+    current wall-contact list ``row_start``, each row's count to ``counts`` (then :func:`arenas_fit`,
+    :func:`compact_arenas`, whose row sort leaves the plain elements' increasing order as it is)."""
+    for blk in prange(ROW_BLOCKS):
+        hi = _arena(row_start, blk + 1, ROW_BLOCKS)
+        cur = _arena(row_start, blk, ROW_BLOCKS)
+        for s in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
+            k = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, scratch,
+                          cur, hi, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+            counts[s] = k
+            cur += k
+
+
 @njit(**NJIT)
 def wall_scan_once(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, row_start, wall_k,
                    wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):

@@ -35,6 +35,7 @@ from gingercal.dem.kernels.neighbours import (
     transpose,
     wall_reach,
     wall_scan,
+    wall_scan_arena,
     wall_scan_once,
     wall_sphere_grid,
 )
@@ -73,12 +74,13 @@ def _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, 
 def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr,
             old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type, wall_body, wall_geom, body_rot,
             body_pivot0, body_pivot, build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr,
-            old_wstart, old_wk, old_wht, old_whr, sx_build, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start,
-            wcell_list, wcell_xyz, rolling_hist, info):
+            old_wstart, old_wk, old_wht, old_whr, wscratch, sx_build, wplain, wsph, wsph_x, wgrid, wcell_of,
+            wcell_start, wcell_list, wcell_xyz, rolling_hist, info):
     """Rebuild the pair list and the wall candidates, carrying histories over; 0, or GROW if too small.
 
-    The parallel build scans once into scratch arenas sized by the current list and moves the rows
-    into place, or (when an arena is too small) counts every row first, then fills; the serial
+    The parallel build scans once into scratch arenas sized by the current lists (``tlist`` for the
+    pairs, ``wscratch`` for the wall candidates) and moves the rows into place, or (when an arena is
+    too small) counts every row first, then fills; the serial
     build (``_ONE_PASS``) scans once with running offsets after keeping a copy of the current lists,
     and puts that copy back when the new lists do not fit: either way GROW leaves the lists and
     histories as they were.
@@ -114,8 +116,14 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
         if not arena:
             pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
                       False)
-        wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
-                  wall_start, wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+        warena = arena_size(wall_start) <= wscratch.shape[0]
+        if warena:
+            wall_scan_arena(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
+                            wall_start, wscratch, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+            warena = arenas_fit(wall_start, wcounts)
+        if not warena:
+            wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
+                      wall_start, wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
         npairs = 0
         nwall = 0
         for s in range(m):
@@ -134,8 +142,11 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
             pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start,
                       pair_j, True)
         prefix(wcounts, wall_start)
-        wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
-                  wall_start, wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+        if warena:
+            compact_arenas(old_wstart, wscratch, wall_start, wall_k)
+        else:
+            wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
+                      wall_start, wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
     carry_history(row_start, pair_j, old_start, old_j, m, old_ht, old_hr, ht, hr, rolling_hist)
     transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist)
     carry_history(wall_start, wall_k, old_wstart, old_wk, m, old_wht, old_whr, wht, whr, rolling_hist)
@@ -156,13 +167,13 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
 
 @njit(**NJIT)
 def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_interval, max_speed, alpha, vref, kappa,
-              cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cdisp, clump_start,
+              cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cdisp, clump_start, cwn, csph,
               sclump, soffset, sr, smat, sx, sx_build, sf, st, esph,
               rmax, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr, pair_f, pair_tj,
               old_start, old_j, old_ht, old_hr, tcount, tstart, tlist,
               wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega,
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
-              old_whr, wact, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
+              old_whr, wact, wscratch, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
               E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
@@ -184,11 +195,11 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         force = True
         nsteps = 1
         dt = 0.0
-        place_spheres(cpos, cquat, cL, cinertia, cw, clump_start, soffset, sx, sx_build, cdisp)
+        place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp)
     for k in range(nsteps):
         if not (resume and k == 0):
-            kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, clump_start, soffset,
-                             sx, sx_build, cdisp)
+            kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start,
+                             soffset, sx, sx_build, cdisp)
             move_wall_bodies(body_rot, body_pivot, body_vel, body_omega, dt)
         disp = math.sqrt(max_of(cdisp))
         wdisp = wall_displacement(body_rot, body_pivot, build_rot, build_pivot, reach)
@@ -196,9 +207,9 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             status = rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start,
                              pair_j, ht, hr, old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type,
                              wall_body, wall_geom, body_rot, body_pivot0, body_pivot, build_rot, build_pivot, reach,
-                             wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht, old_whr, sx_build,
-                             wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz, rolling_hist,
-                             info)
+                             wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht, old_whr, wscratch,
+                             sx_build, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
+                             rolling_hist, info)
             if status != OK:
                 info[1] = status
                 info[5] = 0 if prime else 1
@@ -207,13 +218,13 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             info[6] = 0
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
-        pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, row_start, pair_j, ht, hr, pair_f,
-                    pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
+        pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start, pair_j, ht, hr,
+                    pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
                     epsd_damping, dt, rolling_hist, alpha, vref, kappa)
-        sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cmass, cinertia, tstart, tlist, pair_f,
-                           pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom,
-                           body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star,
-                           beta, mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
+        sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart, tlist,
+                           pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat,
+                           wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star,
+                           G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
                            alpha, vref, kappa, clump_start, cL, cforce, ctorque, g0, g1, g2)
         if prime:
             break
