@@ -405,3 +405,22 @@ def test_parallel_rebuild_with_walls_is_bit_identical_to_the_serial_one():
     for k, lim in (("pair_j", n), ("ht", n), ("wall_k", nw), ("wht", nw)):
         assert np.array_equal(ser.a[k][:lim], par.a[k][:lim]), k
     assert np.array_equal(ser.a["wall_start"], par.a["wall_start"])
+
+
+def test_a_checkpoint_from_before_the_scratch_arrays_continues_bit_identically(tmp_path):
+    # checkpoints written before tlist held the rebuild's arenas and before wscratch, csph and cwn existed
+    state, walls = _sphere_pile(seed=2)
+    sim = Simulation(state, table(mur=0.2), walls, EngineSettings(gravity=(0.0, 0.0, -60.0), parallel=True))
+    sim.run(200)
+    path = sim.save_checkpoint(tmp_path / "new.npz")
+    with np.load(path) as z:
+        old = {k: z[k] for k in z.files if k not in ("a_wscratch", "a_csph", "a_cwn")}
+    old["a_tlist"] = old["a_tlist"][: old["a_pair_j"].shape[0]]
+    np.savez(tmp_path / "old.npz", **old)
+    again = Simulation.load_checkpoint(tmp_path / "old.npz")
+    assert again.a["tlist"].shape == sim.a["tlist"].shape and again.a["csph"].tolist() == sim.a["csph"].tolist()
+    sim.run(300)
+    again.run(300)
+    assert sim.rebuilds > 3
+    for k in ("cpos", "cquat", "cvel", "cL", "cw", "cwn", "ht", "wht", "esph"):
+        assert np.array_equal(sim.a[k], again.a[k]), k
