@@ -98,14 +98,13 @@ class Simulation:
             if "order" not in self.a:  # a checkpoint from before the spatial order: the input's
                 self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
             m = self.a["sr"].shape[0]
-            cap = self.a["pair_j"].shape[0]
-            if self.a["tlist"].shape[0] < cap + cap // 4 + m + 1:  # from before tlist held the scan's arenas
-                t = np.zeros(cap + cap // 4 + m + 1, dtype=np.int32)
+            slots = self._arena_slots(self.a["pair_j"].shape[0], m)
+            if self.a["tlist"].shape[0] < slots:  # a checkpoint from before tlist held the scan's arenas
+                t = np.zeros(slots, dtype=np.int32)
                 t[: self.a["tlist"].shape[0]] = self.a["tlist"]
                 self.a["tlist"] = t
             if "wscratch" not in self.a:  # a checkpoint from before the one-pass wall scan
-                cap = self.a["wall_k"].shape[0]
-                self.a["wscratch"] = np.zeros(cap + cap // 4 + m + 1, dtype=np.int32)
+                self.a["wscratch"] = np.zeros(self._arena_slots(self.a["wall_k"].shape[0], m), dtype=np.int32)
             if "csph" not in self.a:  # a checkpoint from before the sphere path (cwn is rewritten with cw)
                 self.a["csph"] = self._sphere_clumps(self.a["clump_start"], self.a["soffset"])
                 w = self.a["cw"]
@@ -277,11 +276,16 @@ class Simulation:
         return 4 if self.settings.restitution_speed_exponent > 0 else 3
 
     @staticmethod
+    def _arena_slots(cap: int, m: int) -> int:
+        # the parallel rebuild's one-pass scan writes its rows into arenas of 5/4 of the current list's
+        # entries plus a slot a row (neighbours.arena_size): for any list of at most cap entries, this many
+        return cap + cap // 4 + m + 1
+
+    @staticmethod
     def _alloc_pairs(a: dict, cap: int, rolling_hist: bool, hist_w: int = 3, keep: bool = False) -> None:
         # Growth keeps the live part of the current lists (the rebuild reads them as the old lists).
-        # tlist (the transposed index) is also the parallel rebuild's scratch: its one-pass scan needs
-        # 5/4 of the current pairs plus a slot a row (neighbours.arena_size), else it scans twice.
-        arena = cap + cap // 4 + a["sr"].shape[0] + 1
+        # tlist (the transposed index) is also the parallel rebuild's scratch (_arena_slots)
+        arena = Simulation._arena_slots(cap, a["sr"].shape[0])
         new = {"pair_j": np.zeros(cap, dtype=np.int32), "ht": np.zeros((cap, hist_w)), "pair_f": np.zeros((cap, 3)),
                "pair_tj": np.zeros((cap, 3)), "old_j": np.zeros(cap, dtype=np.int32),
                "old_ht": np.zeros((cap, hist_w)),
@@ -298,7 +302,7 @@ class Simulation:
         # wscratch: the parallel rebuild's one-pass wall scan (as tlist for the pairs)
         new = {"wall_k": np.zeros(cap, dtype=np.int32), "wht": np.zeros((cap, hist_w)),
                "wact": np.zeros(cap, dtype=np.int8),
-               "wscratch": np.zeros(cap + cap // 4 + a["sr"].shape[0] + 1, dtype=np.int32),
+               "wscratch": np.zeros(Simulation._arena_slots(cap, a["sr"].shape[0]), dtype=np.int32),
                "old_wk": np.zeros(cap, dtype=np.int32), "old_wht": np.zeros((cap, hist_w)),
                "whr": np.zeros((cap if rolling_hist else 1, 3)), "old_whr": np.zeros((cap if rolling_hist else 1, 3))}
         if keep:

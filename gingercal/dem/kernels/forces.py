@@ -234,8 +234,7 @@ def _no_history(h, q):
 
 @njit(**NJIT_PARALLEL)
 def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart, tlist, pair_f,
-                       pair_tj,
-                       wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot,
+                       pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot,
                        body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r,
                        cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa,
                        clump_start, cL, cforce, ctorque, gx, gy, gz):
