@@ -105,11 +105,10 @@ class Simulation:
                 self.a["tlist"] = t
             if "wscratch" not in self.a:  # a checkpoint from before the one-pass wall scan
                 self.a["wscratch"] = np.zeros(self._arena_slots(self.a["wall_k"].shape[0], m), dtype=np.int32)
-            if "csph" not in self.a:  # a checkpoint from before the sphere path (cwn is rewritten with cw)
+            if "csph" not in self.a:  # a checkpoint from before the sphere path
                 self.a["csph"] = self._sphere_clumps(self.a["clump_start"], self.a["soffset"])
-                w = self.a["cw"]
-                ww = np.einsum("ij,ij->i", w, w)
-                self.a["cwn"] = np.where(ww > 0, 1.0 / np.sqrt(np.where(ww > 0, ww, 1.0)), 0.0)
+                # cwn is written with cw by the next step's kick, before any contact reads it
+                self.a["cwn"] = np.zeros(self.a["cpos"].shape[0])
             self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution

@@ -228,6 +228,17 @@ def effective_beta(e, v0, alpha, vref):
 
 
 @njit(**NJIT, inline="always")
+def cdt_torque(mu_r, fne, arm, winv, wx, wy, wz):
+    """The constant directional torque -μ_r F_n^e arm ω̂ on one body, ω̂ = ω · (1/|ω|) (``winv`` = 0 at rest).
+
+    The force kernels pass each clump's 1/|ω| from ``cwn`` (computed once a step with ω);
+    :func:`rolling_torque` computes it for its one contact.
+    """
+    s = -mu_r * fne * arm * winv
+    return s * wx, s * wy, s * wz
+
+
+@njit(**NJIT, inline="always")
 def rolling_torque(model, mu_r, fne, nx, ny, nz, wix, wiy, wiz, wjx, wjy, wjz, arm_i, arm_j, Rr, Sn, Ir,
                    damping, dt, m0, m1, m2):
     """Rolling-resistance torques on bodies i and j.
@@ -266,16 +277,12 @@ def rolling_torque(model, mu_r, fne, nx, ny, nz, wix, wiy, wiz, wjx, wjy, wjz, a
     if mu_r == 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, m0, m1, m2
     if model == CDT:
-        ti0 = ti1 = ti2 = tj0 = tj1 = tj2 = 0.0
+        tj0 = tj1 = tj2 = 0.0
         w = math.sqrt(wix * wix + wiy * wiy + wiz * wiz)
-        if w > 0.0:
-            s = -mu_r * fne * arm_i / w
-            ti0, ti1, ti2 = s * wix, s * wiy, s * wiz
+        ti0, ti1, ti2 = cdt_torque(mu_r, fne, arm_i, 1.0 / w if w > 0.0 else 0.0, wix, wiy, wiz)
         if arm_j >= 0.0:
             w = math.sqrt(wjx * wjx + wjy * wjy + wjz * wjz)
-            if w > 0.0:
-                s = -mu_r * fne * arm_j / w
-                tj0, tj1, tj2 = s * wjx, s * wjy, s * wjz
+            tj0, tj1, tj2 = cdt_torque(mu_r, fne, arm_j, 1.0 / w if w > 0.0 else 0.0, wjx, wjy, wjz)
         return ti0, ti1, ti2, tj0, tj1, tj2, m0, m1, m2
     rx = wix - wjx
     ry = wiy - wjy

@@ -18,6 +18,7 @@ from gingercal.dem.kernels.contact_law import (
     CDT_LIGGGHTS,
     EPSD,
     anisotropy_factor,
+    cdt_torque,
     effective_beta,
     hertz_mindlin,
     lever_torque,
@@ -134,11 +135,9 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
                         armi = ai if csph[ci] else math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
                         armj = aj if csph[cj] else math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
                     if model == CDT:
-                        # rolling_torque's constant torque -μ_r F_n^e arm ω̂, with 1/|ω| once per clump (cwn)
-                        sr_i = -mur * fne * armi * cwn[ci]
-                        sr_j = -mur * fne * armj * cwn[cj]
-                        ri0, ri1, ri2 = sr_i * cw[ci, 0], sr_i * cw[ci, 1], sr_i * cw[ci, 2]
-                        rj0, rj1, rj2 = sr_j * cw[cj, 0], sr_j * cw[cj, 1], sr_j * cw[cj, 2]
+                        # rolling_torque's cdt branch, with 1/|ω| once per clump (cwn)
+                        ri0, ri1, ri2 = cdt_torque(mur, fne, armi, cwn[ci], cw[ci, 0], cw[ci, 1], cw[ci, 2])
+                        rj0, rj1, rj2 = cdt_torque(mur, fne, armj, cwn[cj], cw[cj, 0], cw[cj, 1], cw[cj, 2])
                     else:
                         Sn = 0.0
                         Ir = 0.0
@@ -374,8 +373,7 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
                     armi = ai if csph[c] else math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
                 if model == CDT:
                     # as in pair_forces: the wall gets no torque; 1/|ω| from cwn
-                    sr_i = -mu_r[mi, mj] * fne * armi * cwn[c]
-                    ri0, ri1, ri2 = sr_i * cw[c, 0], sr_i * cw[c, 1], sr_i * cw[c, 2]
+                    ri0, ri1, ri2 = cdt_torque(mu_r[mi, mj], fne, armi, cwn[c], cw[c, 0], cw[c, 1], cw[c, 2])
                 else:
                     if model == EPSD:
                         Ii = (cinertia[c, 0] + cinertia[c, 1] + cinertia[c, 2]) / 3.0 + cmass[c] * armi * armi
