@@ -19,11 +19,21 @@ import os
 FASTMATH: bool = os.environ.get("GINGERCAL_NUMBA_FASTMATH", "0") == "1"
 CACHE: bool = os.environ.get("GINGERCAL_NUMBA_CACHE", "1") != "0"
 
-#: Keyword arguments for serial kernels: ``@njit(**NJIT)``.
-NJIT: dict = {"cache": CACHE, "fastmath": FASTMATH, "nogil": True, "error_model": "numpy"}
+#: Keyword arguments for functions that allocate arrays (NumPy constructors, array results):
+#: ``@njit(**NJIT_ALLOC)``.  Everything else uses :data:`NJIT`.
+NJIT_ALLOC: dict = {"cache": CACHE, "fastmath": FASTMATH, "nogil": True, "error_model": "numpy"}
 
-#: Keyword arguments for parallel kernels: ``@njit(**NJIT_PARALLEL)``.
-NJIT_PARALLEL: dict = {"cache": CACHE, "fastmath": FASTMATH, "nogil": True, "error_model": "numpy", "parallel": True}
+#: Keyword arguments for kernels over arrays they are given: ``@njit(**NJIT)``.  ``_nrt=False``
+#: (Numba's target option "nrt" off) compiles them without the runtime's reference counts: an array
+#: passed to an inlined helper (``inline="always"``) otherwise costs an atomic increment and decrement
+#: per call wherever Numba's pruning pass gives up (loops, early returns), and in the serial
+#: integrator that was half its time (a settled S2 pile of 2000 spheres: 186 -> 88 us a call;
+#: docs/engine.md, Session 16).  Such a function cannot allocate: a NumPy constructor in it fails to
+#: compile ("NRT required but not enabled"), which keeps the step loop free of allocation.
+NJIT: dict = dict(NJIT_ALLOC, _nrt=False)
+
+#: Keyword arguments for parallel kernels: ``@njit(**NJIT_PARALLEL)`` (no reference counts either).
+NJIT_PARALLEL: dict = dict(NJIT, parallel=True)
 
 # The threading layer of the parallel kernels: OpenMP before TBB (Numba's own order is TBB first).
 # Measured on the 2-core machine (settled S2 pile, N = 2000, kernels timed one by one, 2026-12-17):

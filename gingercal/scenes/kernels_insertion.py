@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit
 
-from gingercal.numba_config import NJIT
+from gingercal.numba_config import NJIT, NJIT_ALLOC
 
 #: Region kinds understood by the kernel (parameters in ``region``).
 CYLINDER = 0  # region = (cx, cy, radius, z_min, z_max, unused)
@@ -31,7 +31,7 @@ def _inside(kind, region, x, y, z, r, gap):  # pragma: no cover - compiled
             and z - r - gap >= region[2] and z + r + gap <= region[5])
 
 
-@njit(**NJIT)
+@njit(**NJIT_ALLOC)
 def _insert_batch(cand_pos, cand_rot, k_start, seq_tpl, seq_scale, state,
                   tpl_centres, tpl_radii, tpl_start, kind, region, gap,
                   grid_lo, cell, dims, head, nxt, sph_c, sph_r, out_pos, out_k, max_failures

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from gingercal.numba_config import NJIT, NJIT_PARALLEL
+from gingercal.numba_config import NJIT, NJIT_ALLOC, NJIT_PARALLEL
 
 
 @njit(**NJIT_PARALLEL)
@@ -107,7 +107,7 @@ def _trilinear_grad_many(grid, ox, oy, oz, h, pts, out, grad):
         grad[k, 2] = gz
 
 
-@njit(**NJIT)
+@njit(**NJIT_ALLOC)
 def _deviation_loss(c, r, P, dirs, grid, ox, oy, oz, h, eps, vol_target, area, w_vol, grad_c, grad_r, stats):
     """Two-sided surface deviation of a sphere clump, smoothed, and its gradient.
 

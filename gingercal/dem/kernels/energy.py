@@ -9,10 +9,10 @@ from numba import njit
 
 from gingercal.dem.kernels.forces import _mesh_duplicate, wall_contact_geometry
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
-from gingercal.numba_config import NJIT
+from gingercal.numba_config import NJIT, NJIT_ALLOC
 
 
-@njit(**NJIT)
+@njit(**NJIT_ALLOC)
 def elastic_energy(sx, sr, smat, sclump, cmass, cinertia, cpos, row_start, pair_j, ht, hr, wall_start, wall_k, wht,
                    whr, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, E_star, G_star,
                    mu_r, cohesion, rolling_hist):
