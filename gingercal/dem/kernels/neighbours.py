@@ -118,6 +118,21 @@ def _sort_row(keys, lo, hi):
 
 
 @njit(**NJIT, inline="always")
+def _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim):
+    # candidate j of the sphere at xi (radius ri): written to pair_j[base + k] (while base + k < lim)
+    # and counted when closer than the two radii and the skin; returns the new count
+    dx = x[j, 0] - xi0
+    dy = x[j, 1] - xi1
+    dz = x[j, 2] - xi2
+    cut = ri + r[j] + skin
+    if dx * dx + dy * dy + dz * dz < cut * cut:
+        if base + k < lim:
+            pair_j[base + k] = j
+        k += 1
+    return k
+
+
+@njit(**NJIT, inline="always")
 def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, base, lim):
     # The candidates j > i of sphere i: returns their number k, writes them (unsorted) to
     # pair_j[base:base + k] where base + k < lim (lim = 0: count only).  Inlined (no call, no
@@ -130,25 +145,43 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
     xi2 = x[i, 2]
     ri = r[i]
     ci = clump[i]
-    # the spheres of a clump are consecutive: every j in (i, jlo) is of i's own clump, and the
-    # index-sorted cell lists are scanned down to jlo only (S3: 10 spheres a clump)
+    # the spheres of a clump are consecutive: every j in (i, jlo) is of i's own clump, and only
+    # candidates from jlo up are taken (S3: 10 spheres a clump)
     m = clump.shape[0]
     jlo = i + 1
     while jlo < m and clump[jlo] == ci:
         jlo += 1
     k = 0
+    if nx > 0:
+        # dense grid: cells a0 - 1, a0, a0 + 1 of a row are consecutive, and so are their lists in
+        # cell_list, so the 27 cells are 9 runs (S2 and S3 scans 17-24 % faster than cell by cell,
+        # docs/engine.md, Session 16).  A run is not sorted as a whole: its spheres below jlo are
+        # skipped one by one instead of ending the scan (S2 and S3 hold under one sphere a cell).
+        lo0 = max(i0 - 1, 0)
+        hi0 = min(i0 + 1, nx - 1)
+        for d2 in range(-1, 2):
+            a2 = i2 + d2
+            if a2 < 0 or a2 >= nz:
+                continue
+            for d1 in range(-1, 2):
+                a1 = i1 + d1
+                if a1 < 0 or a1 >= ny:
+                    continue
+                row = nx * (a1 + ny * a2)
+                for q in range(cell_start[row + lo0], cell_start[row + hi0 + 1]):
+                    j = cell_list[q]
+                    if j < jlo:
+                        continue
+                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
+        return k
+    # hashed grid: bucket by bucket, each scanned from its end down to jlo
     for d2 in range(-1, 2):
         a2 = i2 + d2
         for d1 in range(-1, 2):
             a1 = i1 + d1
             for d0 in range(-1, 2):
                 a0 = i0 + d0
-                if nx > 0:
-                    if a0 < 0 or a0 >= nx or a1 < 0 or a1 >= ny or a2 < 0 or a2 >= nz:
-                        continue
-                    cc = a0 + nx * (a1 + ny * a2)
-                else:
-                    cc = _bucket(a0, a1, a2, nb)
+                cc = _bucket(a0, a1, a2, nb)
                 q0 = cell_start[cc]
                 q = cell_start[cc + 1] - 1
                 while q >= q0:
@@ -156,16 +189,9 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                     q -= 1
                     if j < jlo:
                         break
-                    if nx == 0 and (cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2):
+                    if cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2:
                         continue
-                    dx = x[j, 0] - xi0
-                    dy = x[j, 1] - xi1
-                    dz = x[j, 2] - xi2
-                    cut = ri + r[j] + skin
-                    if dx * dx + dy * dy + dz * dz < cut * cut:
-                        if base + k < lim:
-                            pair_j[base + k] = j
-                        k += 1
+                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
     return k
 
 
@@ -213,11 +239,12 @@ def _grid_shape(grid):
 def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, fill):
     """Count (``fill`` False) or write (``fill`` True, rows from ``row_start``) the candidate pairs of each sphere.
 
-    Every cell (or bucket) lists its spheres in increasing index, so the scan runs from its end
-    and stops at the first index of i's own clump or below: the half list costs no test of the
-    other half, nor of the clump's own spheres.  A hashed bucket can hold spheres of several cells
-    (collisions): a candidate is then taken only from the cell being scanned, so no pair is found
-    twice.
+    A dense grid's 27 neighbour cells are scanned as 9 runs of three consecutive cells, each
+    candidate below the end of i's clump skipped by one comparison.  Every hash bucket lists its
+    spheres in increasing index, so a bucket is scanned from its end and left at the first index of
+    i's own clump or below: the half list costs no test of the other half.  A bucket can hold
+    spheres of several cells (collisions): a candidate is then taken only from the cell being
+    scanned, so no pair is found twice.
     """
     m = x.shape[0]
     nb, nx, ny, nz = _grid_shape(grid)
