@@ -29,7 +29,8 @@ NJIT_ALLOC: dict = {"cache": CACHE, "fastmath": FASTMATH, "nogil": True, "error_
 #: per call wherever Numba's pruning pass gives up (loops, early returns), and in the serial
 #: integrator that was half its time (a settled S2 pile of 2000 spheres: 186 -> 88 us a call;
 #: docs/engine.md, Session 16).  Such a function cannot allocate: a NumPy constructor in it fails to
-#: compile ("NRT required but not enabled"), which keeps the step loop free of allocation.
+#: compile (a TypingError: Numba has no np.zeros without its runtime), which keeps the step loop
+#: free of allocation.
 NJIT: dict = dict(NJIT_ALLOC, _nrt=False)
 
 #: Keyword arguments for parallel kernels: ``@njit(**NJIT_PARALLEL)`` (no reference counts either).
