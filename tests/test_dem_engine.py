@@ -407,6 +407,51 @@ def test_parallel_rebuild_with_walls_is_bit_identical_to_the_serial_one():
     assert np.array_equal(ser.a["wall_start"], par.a["wall_start"])
 
 
+@pytest.mark.parametrize("scene", ["pile", "cluster"])
+@pytest.mark.parametrize("broad", [False, True])
+def test_lazy_rebuilds_give_the_trajectory_of_a_rebuild_at_every_step(broad, scene):
+    # The rebuild trigger (relative displacements, each clump's clearance to the walls it did not list, the
+    # walls' own motion) must never let a contact start unlisted.  Histories end with their contacts, so
+    # when the lists are rebuilt is invisible: a run that rebuilds at every step is the oracle, through the
+    # clumps' broad phase or the spheres' grid; with the cylinder lifted through a pile, and for clumps
+    # flying into each other without walls (both fail with a pair rule 10x too lax and no wall rule: checked).
+    if scene == "pile":
+        state, walls = _sphere_pile(seed=6)
+        s = EngineSettings(gravity=(0.0, 0.0, -60.0), parallel=False, broad_phase=broad)
+    else:
+        state, walls = random_clumps(1), []
+        s = EngineSettings(gravity=(0.0, 0.0, 0.0), parallel=False, broad_phase=broad, skin=0.0005)
+    lazy = Simulation(state, table(mur=0.2), walls, s)
+    eager = Simulation(state, table(mur=0.2), walls, s)
+    assert (lazy.a["cbr"].shape[0] > 0) == broad
+    if walls:
+        for sim in (lazy, eager):
+            sim.set_wall_motion(1, velocity=(0.0, 0.0, 0.3))
+    lazy.run(500)
+    for _ in range(500):
+        eager._info[6] = 1  # force a rebuild at the next step
+        eager.run(1)
+    assert eager.rebuilds > 500 > 4 * lazy.rebuilds > 0
+    assert lazy.contact_count() > (20 if walls else 3)
+    assert int(lazy.a["wall_start"][-1]) > 10 or not walls
+    for k in ("cpos", "cquat", "cvel", "cL", "esph"):
+        assert np.array_equal(lazy.a[k], eager.a[k]), k
+
+
+def test_a_column_falling_as_one_is_not_rebuilt():
+    # 294 spheres in free fall move far but not closer to each other: after the first build no rebuild (the
+    # rule of twice the largest displacement would rebuild every ~skin / (2 v dt) steps)
+    g = np.arange(7) * 0.01
+    pos = np.stack(np.meshgrid(g, g, g[:6], indexing="ij"), -1).reshape(-1, 3)
+    sim = Simulation(spheres(pos, 0.002, SOFT.density), table(), [], EngineSettings(gravity=(0.0, 0.0, -9.81)))
+    sim.run(2000)
+    assert sim.time > 0.01 and float(np.abs(sim.a["cvel"][:, 2]).min()) * sim.time > 0.01 > sim.skin
+    assert sim.rebuilds == 1
+    sim.set_velocities([0], velocity=(0.0, 0.0, 1.0))  # one sphere rising through the column: rebuilds again
+    sim.run(200)
+    assert sim.rebuilds > 1
+
+
 def test_a_checkpoint_from_before_the_scratch_arrays_continues_bit_identically(tmp_path):
     # checkpoints written before tlist held the rebuild's arenas and before wscratch, csph and cwn existed
     state, walls = _sphere_pile(seed=2)
@@ -414,7 +459,9 @@ def test_a_checkpoint_from_before_the_scratch_arrays_continues_bit_identically(t
     sim.run(200)
     path = sim.save_checkpoint(tmp_path / "new.npz")
     with np.load(path) as z:
-        old = {k: z[k] for k in z.files if k not in ("a_wscratch", "a_csph", "a_cwn")}
+        old = {k: z[k] for k in z.files if k not in ("a_wscratch", "a_csph", "a_cwn", "a_cbr", "a_cid", "a_cgrid",
+                                                     "a_ccell_of", "a_ccell_start", "a_ccell_list", "a_ccell_xyz",
+                                                     "a_cc_start", "a_cc_list", "a_cbox", "a_cclear", "a_sclear")}
     old["a_tlist"] = old["a_tlist"][: old["a_pair_j"].shape[0]]
     np.savez(tmp_path / "old.npz", **old)
     again = Simulation.load_checkpoint(tmp_path / "old.npz")

@@ -377,11 +377,13 @@ def e_eff(e, v0, alpha, vref=1.0):
 @pytest.mark.parametrize("height", [0.02, 0.1, 0.5])
 def test_drop_rebound_follows_the_speed_dependent_restitution(height):
     # impact speed sqrt(2 g h) of a drop from h (gravity off during the impact so that v_out / v_in is
-    # the contact's e); analytic e_eff = e (v0 / v_ref)^(-α), α = 0.2; tolerance 1 %. A skin of 1e-7 m
-    # rebuilds the lists at almost every step of the contact: the recorded v0 must survive them.
+    # the contact's e); analytic e_eff = e (v0 / v_ref)^(-α), α = 0.2; tolerance 1 %. A skin of 1e-7 m and
+    # a second sphere flying past far above (the lists are rebuilt when spheres move relative to each other)
+    # rebuild the lists at almost every step of the contact: the recorded v0 must survive them.
     r, e, alpha = 0.004, 0.6, 0.2
     v = math.sqrt(2 * G * height)
-    st = spheres([[0.0, 0.0, r + 1e-5]], r, SOFT.density, velocities=np.array([[0.0, 0.0, -v]]))
+    st = spheres([[0.0, 0.0, r + 1e-5], [-0.05, 0.0, 0.05]], r, SOFT.density,
+                 velocities=np.array([[0.0, 0.0, -v], [1.0, 0.0, 0.0]]))
     s = EngineSettings(gravity=(0.0, 0.0, 0.0), time_step_fraction=0.05, restitution_speed_exponent=alpha,
                        restitution_reference_speed=1.0, skin=1e-7)
     sim = Simulation(st, table(e=e), [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))], s)

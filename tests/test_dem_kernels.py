@@ -79,7 +79,9 @@ def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial):
         wall_k=zi32(1), wht=z(1, 3), whr=z(1, 3), old_wstart=zi(m + 1), old_wk=zi32(1), old_wht=z(1, 3), old_whr=z(1, 3),
         wscratch=zi32(m + 2),
         sx_build=z(m, 3), wplain=zi(0), wsph=zi(0), wsph_x=z(0, 3), wgrid=z(7), wcell_of=zi(0), wcell_start=zi(65),
-        wcell_list=zi(0), wcell_xyz=zi(0, 3), rolling_hist=False, info=info)
+        wcell_list=zi(0), wcell_xyz=zi(0, 3), cpos=z(1, 3), clump_start=zi(2), cbr=z(0), cid=zi(0), cgrid=z(7),
+        ccell_of=zi(0), ccell_start=zi(1), ccell_list=zi(0), ccell_xyz=zi(0, 3), cc_start=zi(1), cc_list=zi32(1),
+        sclear=z(m), cclear=z(1), rolling_hist=False, info=info)
     status = kernel(**args)
     return status, args
 
@@ -179,7 +181,8 @@ def test_parallel_rebuild_matches_the_serial_one_on_both_scan_paths():
     bin_spheres(q["sx"], q["grid"], q["cell_of"], q["cell_start"], q["cell_list"], q["cell_xyz"])
     assert arena_size(q["row_start"]) <= q["tlist"].shape[0]
     pair_scan_arena(q["sx"], q["sr"], q["sclump"], skin, q["grid"], q["cell_start"], q["cell_list"], q["cell_xyz"],
-                    q["counts"], q["row_start"], q["tlist"])
+                    q["cpos"], q["cbr"], q["clump_start"], q["cc_start"], q["cc_list"], q["counts"], q["row_start"],
+                    q["tlist"])
     assert arenas_fit(q["row_start"], q["counts"])
     assert rebuild_serial(**s) == 0 and rebuild(**p) == 0
     got, want = _lists(p), _lists(s)
@@ -207,6 +210,131 @@ def test_parallel_rebuild_reports_growth_without_touching_the_lists(squeeze):
         assert a["info"][3] < 1.25 * n
     assert np.array_equal(a["row_start"], before["row_start"])
     assert np.array_equal(a["pair_j"], before["pair_j"])
+
+
+def _clump_cloud(seed, n=160, box=0.09):
+    # clumps of 1-12 spheres (radii 2-5 mm) around random centres: sphere centres x, radii r, clump of each
+    # sphere, clump_start, the clump centres and their bounding radii (as Simulation pads them)
+    rng = np.random.default_rng(seed)
+    size = rng.integers(1, 13, n)
+    start = np.concatenate([[0], np.cumsum(size)])
+    centre = rng.uniform(0, box, (n, 3))
+    off = rng.uniform(-0.008, 0.008, (int(start[-1]), 3))
+    off[start[:-1][size == 1]] = 0.0
+    r = rng.uniform(0.002, 0.005, int(start[-1]))
+    clump = np.repeat(np.arange(n), size)
+    x = centre[clump] + off
+    cbr = np.maximum.reduceat(np.linalg.norm(off, axis=1) + r, start[:-1]) * (1.0 + 1e-9)
+    return x, r, clump, start, centre, cbr
+
+
+def _broad(args, centre, start, cbr):
+    # switch a _rebuild argument set to the clumps' broad phase
+    n = centre.shape[0]
+    args.update(cpos=centre, clump_start=start, cbr=cbr, cid=np.arange(n), cgrid=np.zeros(7),
+                ccell_of=np.zeros(n, dtype=np.int64), ccell_start=np.zeros(8 * n + 1, dtype=np.int64),
+                ccell_list=np.zeros(n, dtype=np.int64), ccell_xyz=np.zeros((n, 3), dtype=np.int64),
+                cc_start=np.zeros(n + 1, dtype=np.int64), cc_list=np.zeros(20 * n, dtype=np.int32),
+                cclear=np.zeros(n))
+    return args
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("kernel", [rebuild_serial, rebuild])
+def test_the_clumps_broad_phase_finds_the_same_pair_lists(seed, kernel):
+    # through the bounding spheres of the clumps: every pair of the spheres' own grid and no other, rows
+    # sorted; the first build counts and fills, the second (spheres moved) takes the one-pass arenas
+    x, r, clump, start, centre, cbr = _clump_cloud(seed)
+    skin = 0.002
+    st, grid = _rebuild(x, r, clump, skin, cap=40000, kernel=kernel)
+    _, broad = _rebuild(x, r, clump, skin, cap=40000, kernel=rebuild_serial)
+    _broad(broad, centre, start, cbr)
+    broad["row_start"][:] = 0
+    assert kernel(**broad) == 0 and st == 0
+    assert int(broad["cc_start"][-1]) > centre.shape[0]  # clump pairs listed
+    for k, v in _lists(grid).items():
+        assert np.array_equal(v, _lists(broad)[k]), k
+    got = [(i, int(broad["pair_j"][p])) for i in range(x.shape[0])
+           for p in range(broad["row_start"][i], broad["row_start"][i + 1])]
+    assert got == brute_pairs(x, r, clump, skin)
+    rng = np.random.default_rng(seed + 7)
+    shift = rng.normal(0, 0.0005, centre.shape)  # clumps translate (bounding spheres follow their centres)
+    for a in (grid, broad):
+        a["sx"] = x + shift[clump]
+    broad["cpos"] = centre + shift
+    assert kernel(**grid) == 0 and kernel(**broad) == 0
+    for k, v in _lists(grid).items():
+        assert np.array_equal(v, _lists(broad)[k]), k
+    assert _lists(broad)["pair_j"].shape[0] > x.shape[0]
+
+
+def test_the_broad_phase_reports_clump_pair_growth_without_touching_the_lists():
+    x, r, clump, start, centre, cbr = _clump_cloud(3)
+    status, a = _rebuild(x, r, clump, 0.002, cap=40000, kernel=rebuild)
+    before = _lists(a)
+    _broad(a, centre, start, cbr)
+    a["cc_list"] = np.zeros(5, dtype=np.int32)
+    assert rebuild(**a) == 1 and a["info"][7] > 5 and a["info"][3] == 0
+    for k, v in before.items():
+        assert np.array_equal(v, _lists(a)[k]), k
+
+
+def test_wall_clearance_is_the_distance_to_touch_each_unlisted_element():
+    # a sphere must move at least |gap| - r against a plane or inside a cylinder to touch it; where the
+    # element reports no gap (on the cylinder's axis, outside its mantle) the skin, the rule for what the
+    # lists hold
+    from gingercal.dem.kernels.neighbours import clump_clearance, wall_scan_once
+
+    skin = 0.001
+    r = np.full(4, 0.004)
+    g = np.zeros((2, 16))
+    g[0, 3:6] = (0, 0, 1)  # floor z = 0
+    g[1, 0:3] = (0, 0, 0.1)
+    g[1, 3:6] = (0, 0, 1)
+    g[1, 6:8] = (0.05, 0.1)  # cylinder R = 0.05 about the z axis, z in [0, 0.2]
+    wall_type = np.array([wall_geometry.PLANE, wall_geometry.CYLINDER])
+    zi = lambda *s: np.zeros(s, dtype=np.int64)  # noqa: E731
+
+    def scan(x):
+        sclear = np.zeros(x.shape[0])
+        n = wall_scan_once(x, r, skin, wall_type, zi(2), g, np.eye(3)[None], np.zeros((1, 3)), np.zeros((1, 3)),
+                           zi(x.shape[0] + 1), np.zeros(8, dtype=np.int32), np.arange(2), zi(0), np.zeros(7), zi(65),
+                           zi(0), zi(0, 3), sclear)
+        return n, sclear
+
+    # above the floor; near the mantle; touching the floor (listed: no clearance from it); below the
+    # floor and the cylinder's open end (the rim circle, 5 cm away)
+    x = np.array([[0.01, 0.0, 0.02], [0.04, 0.0, 0.05], [0.01, 0.0, 0.0041], [0.01, 0.0, -0.03]])
+    n, sclear = scan(x)
+    assert n == 1
+    want = [0.02 - 0.004, 0.01 - 0.004, 0.04 - 0.004, 0.03 - 0.004]
+    assert sclear == pytest.approx(want, rel=1e-8)
+    assert np.all(sclear <= np.array(want))  # never above the true distance (the round-off margin)
+    cclear = np.zeros(2)
+    clump_clearance(sclear, np.array([0, 3, 4]), cclear)
+    assert cclear.tolist() == [sclear[:3].min(), sclear[3]]
+    n, sclear = scan(np.array([[0.0, 0.0, 0.05], [0.06, 0.0, 0.05], [0.01, 0.0, 0.05], [0.01, 0.0, 0.0052]]))
+    assert sclear.tolist()[:2] == [skin, skin] and sclear[2:] == pytest.approx([0.036, 0.0012])
+
+
+def test_needs_rebuild_follows_relative_motion_and_wall_clearance():
+    from gingercal.dem.kernels.integrate import needs_rebuild
+
+    n = 5
+    skin = 0.002
+    d = np.array([0.0, 0.0, -0.05])  # all clumps fell 5 cm as one: no pair came closer
+    cbox = np.tile(np.concatenate([d, d]), (n, 1))
+    cdisp = np.full(n, float(d @ d))
+    far = np.full(n, 0.2)
+    assert not needs_rebuild(cdisp, cbox, far, 0.0, skin)
+    assert needs_rebuild(cdisp, cbox, np.full(n, 0.04), 0.0, skin)  # ... but came within reach of a wall
+    assert needs_rebuild(cdisp, cbox, far, 0.16, skin)  # ... or a wall came within theirs
+    cbox[2, 2] = cbox[2, 5] = -0.05 + 0.0021  # one clump lagged 2.1 mm behind: pairs may have closed the skin
+    assert needs_rebuild(cdisp, cbox, far, 0.0, skin)
+    cbox[2, 2] = cbox[2, 5] = -0.05 + 0.0019
+    assert not needs_rebuild(cdisp, cbox, far, 0.0, skin)
+    small = np.full(n, 0.0009 ** 2)  # twice the largest displacement below the skin, whatever the box
+    assert not needs_rebuild(small, np.tile([-1.0, -1, -1, 1, 1, 1], (n, 1)), far, 0.0, skin)
 
 
 # -- wall geometry ------------------------------------------------------------------------------

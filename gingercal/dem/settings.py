@@ -37,6 +37,9 @@ SORT_MIN_SPHERES = 1000
 SORT_INTERVAL = 1000
 #: The Hertz contact at the largest expected impact speed must span at least this many steps.
 MIN_STEPS_PER_CONTACT = 20
+#: With ``broad_phase`` unset, the pair scan goes through the clumps' bounding spheres from this many
+#: spheres a clump on average (docs/engine.md, Session 17).
+BROAD_MIN_SPHERES_PER_CLUMP = 4
 
 
 #: Options added after format version 1 was fixed, with the values that reproduce the plain law.
@@ -80,6 +83,10 @@ class EngineSettings:
     parallel : bool or None
         Run the parallel kernels (True), the serial ones (False), or choose by size (None: parallel
         from 1000 spheres up, when Numba has more than one thread). Both give identical results.
+    broad_phase : bool or None
+        Find the sphere pairs of a neighbour rebuild through a cell grid of the clumps' bounding spheres
+        (True) or of the spheres (False), or choose (None: the clumps' from 4 spheres a clump on average).
+        Both give the same pair lists, hence identical results.
     restitution_speed_exponent : float
         α >= 0. With α > 0 every contact uses, for its whole duration, the restitution
         e_eff = clip(e (max(v0, 1e-3 m/s)/v_ref)^{-α}, 0.01, 0.99), v0 its normal approach speed at
@@ -102,6 +109,7 @@ class EngineSettings:
     max_speed: float = 100.0
     check_interval: int = 100
     parallel: bool | None = None
+    broad_phase: bool | None = None
     restitution_speed_exponent: float = 0.0
     restitution_reference_speed: float = 1.0
     friction_anisotropy: float = 1.0
@@ -132,6 +140,8 @@ class EngineSettings:
         _positive(where, "max_speed", self.max_speed)
         if self.parallel is not None and not isinstance(self.parallel, bool):
             raise InputError(f"{where}: parallel must be true, false or absent (auto), found {self.parallel!r}")
+        if self.broad_phase is not None and not isinstance(self.broad_phase, bool):
+            raise InputError(f"{where}: broad_phase must be true, false or absent (auto), found {self.broad_phase!r}")
         if not isinstance(self.check_interval, int) or self.check_interval < 1:
             raise InputError(f"{where}: check_interval must be an integer >= 1, found {self.check_interval!r}")
         a = self.restitution_speed_exponent

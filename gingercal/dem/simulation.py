@@ -15,6 +15,7 @@ from gingercal.dem.kernels.energy import elastic_energy
 from gingercal.dem.kernels.stepper import GROW, NAN, OK, RUNAWAY, run_steps, run_steps_serial
 from gingercal.dem.kernels.wall_geometry import SPHERE
 from gingercal.dem.settings import (
+    BROAD_MIN_SPHERES_PER_CLUMP,
     MIN_STEPS_PER_CONTACT,
     PARALLEL_MIN_SPHERES,
     SORT_INTERVAL,
@@ -45,6 +46,10 @@ _WALL = ("wall_type", "wall_body", "wall_mat", "wall_geom", "body_rot", "body_pi
          "body_omega", "build_rot", "build_pivot", "reach", "wcounts", "wall_start", "wall_k", "wht", "whr",
          "old_wstart", "old_wk", "old_wht", "old_whr", "wact", "wscratch", "wplain", "wsph", "wsph_x", "wgrid",
          "wcell_of", "wcell_start", "wcell_list", "wcell_xyz")
+#: The clumps' broad phase (bounding radii, their cell grid, the clump-pair list); empty arrays without it.
+_BROAD = ("cbr", "cid", "cgrid", "ccell_of", "ccell_start", "ccell_list", "ccell_xyz", "cc_start", "cc_list")
+#: The rebuild trigger: each clump's box of sphere displacements, its and its spheres' clearance to the walls.
+_TRIGGER = ("cbox", "cclear", "sclear")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
@@ -109,6 +114,11 @@ class Simulation:
                 self.a["csph"] = self._sphere_clumps(self.a["clump_start"], self.a["soffset"])
                 # cwn is written with cw by the next step's kick, before any contact reads it
                 self.a["cwn"] = np.zeros(self.a["cpos"].shape[0])
+            if "cbr" not in self.a:  # a checkpoint from before the clumps' broad phase
+                self.a.update(self._broad_arrays(self.a["clump_start"], self.a["soffset"], self.a["sr"]))
+            if "cclear" not in self.a:  # ... and before the wall clearances: the skin (the rule of then) until a rebuild
+                self.a.update(self._trigger_arrays(self.a["cpos"].shape[0], self.a["sr"].shape[0],
+                                                   float(_restore["skin"])))
             self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
@@ -257,10 +267,41 @@ class Simulation:
         a["old_wstart"] = np.zeros(m + 1, dtype=np.int64)
         self._alloc_walls(a, cap_w, rolling_hist, hist_w)
         a.update(self._wall_index(w["wall_type"]))
+        a.update(self._broad_arrays(state.clump_start, state.sphere_offset, state.sphere_radius))
+        a.update(self._trigger_arrays(n, m, self.skin))
         tab = self.materials.arrays()
         for k in _TABLE:
             a[k] = np.ascontiguousarray(tab[k], dtype=f8)
         return a
+
+    @staticmethod
+    def _trigger_arrays(n: int, m: int, skin: float) -> dict[str, np.ndarray]:
+        # written by every step (cbox) and rebuild (the clearances); the skin until the first rebuild
+        return {"cbox": np.zeros((n, 6)), "cclear": np.full(n, skin), "sclear": np.full(m, skin)}
+
+    def _broad(self, n_spheres: int, n_clumps: int) -> bool:
+        # whether the pair scan goes through the clumps' bounding spheres (EngineSettings.broad_phase)
+        if self.settings.broad_phase is not None:
+            return self.settings.broad_phase
+        return n_spheres >= BROAD_MIN_SPHERES_PER_CLUMP * n_clumps
+
+    def _broad_arrays(self, clump_start: np.ndarray, offset: np.ndarray, radius: np.ndarray) -> dict[str, np.ndarray]:
+        # Bounding radius of each clump about its centre of mass, max |b_s| + r_s, padded by 1e-9 of itself: the
+        # kernels place a sphere at X + R(q) b_s, whose distance from X differs from |b_s| by round-off only, so
+        # the broad phase never drops a pair the spheres' own test keeps (unless coordinates exceed ~1e6 clump sizes)
+        n = clump_start.shape[0] - 1
+        i64 = np.int64
+        if not self._broad(radius.shape[0], n):
+            return {"cbr": np.zeros(0), "cid": np.zeros(0, dtype=i64), "cgrid": np.zeros(7),
+                    "ccell_of": np.zeros(0, dtype=i64), "ccell_start": np.zeros(1, dtype=i64),
+                    "ccell_list": np.zeros(0, dtype=i64), "ccell_xyz": np.zeros((0, 3), dtype=i64),
+                    "cc_start": np.zeros(1, dtype=i64), "cc_list": np.zeros(1, dtype=np.int32)}
+        reach = np.linalg.norm(offset, axis=1) + radius
+        cbr = np.maximum.reduceat(reach, clump_start[:-1]) * (1.0 + 1e-9)
+        return {"cbr": cbr, "cid": np.arange(n, dtype=i64), "cgrid": np.zeros(7),
+                "ccell_of": np.zeros(n, dtype=i64), "ccell_start": np.zeros(max(64, 8 * n) + 1, dtype=i64),
+                "ccell_list": np.zeros(n, dtype=i64), "ccell_xyz": np.zeros((n, 3), dtype=i64),
+                "cc_start": np.zeros(n + 1, dtype=i64), "cc_list": np.zeros(4 * n + 64, dtype=np.int32)}
 
     @staticmethod
     def _sphere_clumps(clump_start: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -336,7 +377,8 @@ class Simulation:
         if self._args is None:
             a = self.a
             self._args = [a[k] for k in _CLUMP] + [a[k] for k in _SPHERE] + [float(a["sr"].max())] + \
-                         [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _TABLE]
+                         [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _BROAD] + \
+                         [a[k] for k in _TRIGGER] + [a[k] for k in _TABLE]
         return self._args
 
     def _call(self, nsteps: int) -> int:
@@ -354,14 +396,16 @@ class Simulation:
                    s.restitution_reference_speed, s.friction_anisotropy, *args, rolling_hist, info)
             status = int(info[1])
             if status == GROW:
-                need_p, need_w = int(info[3]), int(info[4])
+                need_p, need_w, need_c = int(info[3]), int(info[4]), int(info[7])
+                if need_c > a["cc_list"].shape[0]:
+                    a["cc_list"] = np.zeros(int(need_c * 1.3) + 64, dtype=np.int32)
                 if need_p > a["pair_j"].shape[0]:
                     self._alloc_pairs(a, int(need_p * 1.3) + 64, rolling_hist, a["ht"].shape[1], keep=True)
                 if need_w > a["wall_k"].shape[0]:
                     self._alloc_walls(a, int(need_w * 1.3) + 16, rolling_hist, a["wht"].shape[1], keep=True)
                 self._args = None
-                log.debug("grew neighbour capacity to %d pairs, %d wall contacts", a["pair_j"].shape[0],
-                          a["wall_k"].shape[0])
+                log.debug("grew neighbour capacity to %d pairs, %d wall contacts, %d clump pairs", a["pair_j"].shape[0],
+                          a["wall_k"].shape[0], a["cc_list"].shape[0])
                 continue
             done = int(info[0])
             self.step += done
@@ -433,6 +477,10 @@ class Simulation:
             if k != "sclump":
                 a[k][:] = a[k][sph]
         a["sclump"][:] = sclump
+        if a["cbr"].shape[0]:  # the broad phase's bounding radii are per clump (its other arrays: scratch)
+            a["cbr"][:] = a["cbr"][perm]
+        a["cclear"][:] = a["cclear"][perm]  # (the forced rebuild writes them again)
+        a["sclear"][:] = a["sclear"][sph]
         rolling_hist = self.settings.rolling_model == "epsd"
         # pairs: row min(i', j'), sorted by row then j' (the rebuild's history lookup bisects rows)
         rs = a["row_start"]

@@ -18,10 +18,11 @@ from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
 @njit(**NJIT, inline="always")
-def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp):
-    # world angular velocity of clump c and its inverse length, its sphere centres and their largest
-    # squared displacement since the last build (inlined into the loops over clumps: no call, no
-    # reference counts)
+def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp,
+                 cbox):
+    # world angular velocity of clump c and its inverse length, its sphere centres, their largest
+    # squared displacement since the last build and the bounding box of their displacement vectors
+    # (cbox: lower corner 0:3, upper 3:6) (inlined into the loops over clumps: no call, no reference counts)
     w0, w1, w2 = quat_rotate(q0, q1, q2, q3, cL[c, 0] / cinertia[c, 0], cL[c, 1] / cinertia[c, 1],
                              cL[c, 2] / cinertia[c, 2])
     cw[c, 0] = w0
@@ -40,8 +41,13 @@ def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_sta
         sx[s, 1] = cpos[c, 1]
         sx[s, 2] = cpos[c, 2]
         cdisp[c] = d0 * d0 + d1 * d1 + d2 * d2
+        cbox[c, 0] = cbox[c, 3] = d0
+        cbox[c, 1] = cbox[c, 4] = d1
+        cbox[c, 2] = cbox[c, 5] = d2
         return
     best = 0.0
+    lo0 = lo1 = lo2 = math.inf
+    hi0 = hi1 = hi2 = -math.inf
     for s in range(clump_start[c], clump_start[c + 1]):
         o0, o1, o2 = quat_rotate(q0, q1, q2, q3, soffset[s, 0], soffset[s, 1], soffset[s, 2])
         sx[s, 0] = cpos[c, 0] + o0
@@ -51,12 +57,24 @@ def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_sta
         d1 = sx[s, 1] - sx_build[s, 1]
         d2 = sx[s, 2] - sx_build[s, 2]
         best = max(best, d0 * d0 + d1 * d1 + d2 * d2)
+        lo0 = min(lo0, d0)
+        lo1 = min(lo1, d1)
+        lo2 = min(lo2, d2)
+        hi0 = max(hi0, d0)
+        hi1 = max(hi1, d1)
+        hi2 = max(hi2, d2)
     cdisp[c] = best
+    cbox[c, 0] = lo0
+    cbox[c, 1] = lo1
+    cbox[c, 2] = lo2
+    cbox[c, 3] = hi0
+    cbox[c, 4] = hi1
+    cbox[c, 5] = hi2
 
 
 @njit(**NJIT_PARALLEL)
 def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start, soffset,
-                     sx, sx_build, cdisp):
+                     sx, sx_build, cdisp, cbox):
     """Half kick with the stored force / world torque, drift, free rotation (in place), then the
     clump's sphere centres as :func:`place_spheres` (one pass over the clumps instead of two)."""
     n = cpos.shape[0]
@@ -81,29 +99,57 @@ def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt
         cL[c, 0] = L0
         cL[c, 1] = L1
         cL[c, 2] = L2
-        _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp)
+        _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp,
+                     cbox)
 
 
 @njit(**NJIT_PARALLEL)
-def place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp):
+def place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp, cbox):
     """World sphere centres, world angular velocities of the clumps (``cw``) and their inverse lengths
-    (``cwn``, 0 at rest), and each clump's largest squared sphere displacement since the last
-    neighbour-list build (``cdisp``, m²).  ``csph[c]`` = 1 marks a clump of one sphere at its centre of
-    mass (its centre is the clump's position)."""
+    (``cwn``, 0 at rest), each clump's largest squared sphere displacement since the last
+    neighbour-list build (``cdisp``, m²) and the bounding box of its spheres' displacement vectors
+    (``cbox`` (n, 6): lower corner, upper corner, m).  ``csph[c]`` = 1 marks a clump of one sphere at its
+    centre of mass (its centre is the clump's position)."""
     n = cpos.shape[0]
     for c in prange(n):
         _place_clump(c, cquat[c, 0], cquat[c, 1], cquat[c, 2], cquat[c, 3], cpos, cL, cinertia, cw, cwn, csph,
-                     clump_start, soffset, sx, sx_build, cdisp)
+                     clump_start, soffset, sx, sx_build, cdisp, cbox)
 
 
 @njit(**NJIT)
-def max_of(a):
-    """Largest entry of a 1-D array (serial: exact and order-free)."""
+def needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
+    """Whether a sphere pair or a sphere and a wall element not in the lists since the last build can touch now.
+
+    Two spheres farther apart than their radii and the skin at the build have approached by at most
+    |Δ_i - Δ_j| since, bounded by twice the largest displacement and by the diagonal of the box of all
+    displacement vectors (a column falling as one has moved far but not closer: no rebuild).  A
+    sphere of clump c and a wall element it did not list are ``cclear[c]`` (>= skin) apart at the
+    build (``neighbours.clump_clearance``), and have approached by at most the sphere's displacement
+    and the wall's (``wdisp``).  Serial: exact and order-free.
+    """
     best = 0.0
-    for i in range(a.shape[0]):
-        if a[i] > best:
-            best = a[i]
-    return best
+    lo0 = lo1 = lo2 = math.inf
+    hi0 = hi1 = hi2 = -math.inf
+    wall = False
+    for c in range(cdisp.shape[0]):
+        d = cdisp[c]
+        best = max(best, d)
+        lo0 = min(lo0, cbox[c, 0])
+        lo1 = min(lo1, cbox[c, 1])
+        lo2 = min(lo2, cbox[c, 2])
+        hi0 = max(hi0, cbox[c, 3])
+        hi1 = max(hi1, cbox[c, 4])
+        hi2 = max(hi2, cbox[c, 5])
+        room = cclear[c] - wdisp
+        if room <= 0.0 or d > room * room:
+            wall = True
+    if wall:
+        return True
+    e0 = hi0 - lo0
+    e1 = hi1 - lo1
+    e2 = hi2 - lo2
+    rel = min(4.0 * best, e0 * e0 + e1 * e1 + e2 * e2)  # squared bound of |Δ_i - Δ_j|
+    return rel > skin * skin
 
 
 @njit(**NJIT)

@@ -195,6 +195,55 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
     return k
 
 
+@njit(**NJIT, inline="always")
+def _pair_row_clumps(i, x, r, clump, skin, cpos, cbr, clump_start, cc_start, cc_list, pair_j, base, lim):
+    # Broad phase: the candidates j > i of sphere i are the spheres of the clumps that clump_pair_scan listed
+    # for i's clump (higher index, bounding spheres closer than the skin), each clump's taken only when sphere
+    # i is closer than the skin to its bounding sphere.  Same list as _pair_row's (each pair passes the same
+    # final test), sorted already: the clumps come in increasing order and their spheres are consecutive.
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
+    ri = r[i]
+    a = clump[i]
+    k = 0
+    for q in range(cc_start[a], cc_start[a + 1]):
+        b = cc_list[q]
+        dx = cpos[b, 0] - xi0
+        dy = cpos[b, 1] - xi1
+        dz = cpos[b, 2] - xi2
+        cut = ri + cbr[b] + skin
+        if dx * dx + dy * dy + dz * dz < cut * cut:
+            for j in range(clump_start[b], clump_start[b + 1]):
+                k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
+    return k
+
+
+@njit(**NJIT, inline="always")
+def _row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start, cc_start,
+         cc_list, pair_j, base, lim):
+    # the candidates of sphere i through the clumps' broad phase (cbr holds the bounding radii) or the
+    # spheres' cell grid (cbr empty)
+    if cbr.shape[0] > 0:
+        return _pair_row_clumps(i, x, r, clump, skin, cpos, cbr, clump_start, cc_start, cc_list, pair_j, base, lim)
+    return _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, base, lim)
+
+
+@njit(**NJIT)
+def clump_pair_scan(cpos, cbr, cid, skin, cgrid, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list):
+    """Broad phase of the pair scan: for each clump, the clumps of higher index whose bounding spheres (centres
+    ``cpos``, radii ``cbr``) are closer than the skin, found in the clumps' cell grid ``cgrid`` (binned by
+    :func:`bin_spheres` with ``cid`` = 0, 1, ... as the clump of each) and written as a CSR list ``cc_start``,
+    ``cc_list`` (rows sorted) while it fits; returns the total (serial, one pass: :func:`pair_scan_once`).
+
+    Two spheres of clumps A and B closer than the skin mean |X_A - X_B| < R_A + R_B + skin for bounding
+    spheres about any centres X, so no pair is missed (the radii are padded against round-off, Simulation).
+    """
+    # pair_scan_once over the clumps, each its own "clump" (cid), through their grid (cbr[:0]: no broad phase)
+    return pair_scan_once(cpos, cbr, cid, skin, cgrid, ccell_start, ccell_list, ccell_xyz, cpos, cbr[:0], cid, cc_start,
+                          cc_list, cc_start, cc_list)
+
+
 #: Blocks of equal work that a parallel loop over the rows of a half list runs as its iterations; a
 #: thread gets a contiguous run of them, so any thread count up to ~16 gets a near-equal share.
 #: (numba.get_num_threads() in a kernel would be a dynamic global: no caching.)
@@ -236,7 +285,8 @@ def _grid_shape(grid):
 
 
 @njit(**NJIT_PARALLEL)
-def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, fill):
+def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start, cc_start,
+              cc_list, counts, row_start, pair_j, fill):
     """Count (``fill`` False) or write (``fill`` True, rows from ``row_start``) the candidate pairs of each sphere.
 
     A dense grid's 27 neighbour cells are scanned as 9 runs of three consecutive cells, each
@@ -251,15 +301,17 @@ def pair_scan(x, r, clump, skin, grid, cell_of, cell_start, cell_list, cell_xyz,
     for i in prange(m):
         if fill:
             base = row_start[i]
-            k = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, base,
-                          base + counts[i])
+            k = _row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                     cc_start, cc_list, pair_j, base, base + counts[i])
             _sort_row(pair_j, base, base + k)
         else:
-            counts[i] = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, 0, 0)
+            counts[i] = _row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, cpos, cbr,
+                             clump_start, cc_start, cc_list, pair_j, 0, 0)
 
 
 @njit(**NJIT)
-def pair_scan_once(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, row_start, pair_j):
+def pair_scan_once(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start, cc_start, cc_list,
+                   row_start, pair_j):
     """Serial one-pass :func:`pair_scan`: rows written in order with a running offset; returns the total.
 
     Writes ``row_start`` always and ``pair_j`` only while the total fits its capacity (a larger
@@ -271,7 +323,8 @@ def pair_scan_once(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, row
     total = 0
     for i in range(m):
         row_start[i] = total
-        k = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, pair_j, total, cap)
+        k = _row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                 cc_start, cc_list, pair_j, total, cap)
         if total + k <= cap:
             _sort_row(pair_j, total, total + k)
         total += k
@@ -294,7 +347,8 @@ def arena_size(row_start):
 
 
 @njit(**NJIT_PARALLEL)
-def pair_scan_arena(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, counts, row_start, scratch):
+def pair_scan_arena(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start, cc_start, cc_list,
+                    counts, row_start, scratch):
     """One-pass parallel scan into per-block scratch arenas laid out by the current list ``row_start``.
 
     Block b (``row_block``: the current list's rows in blocks of equal work) writes the candidates
@@ -308,7 +362,8 @@ def pair_scan_arena(x, r, clump, skin, grid, cell_start, cell_list, cell_xyz, co
         hi = _arena(row_start, blk + 1, ROW_BLOCKS)
         cur = _arena(row_start, blk, ROW_BLOCKS)
         for i in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
-            k = _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, scratch, cur, hi)
+            k = _row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                     cc_start, cc_list, scratch, cur, hi)
             counts[i] = k
             cur += k
 
@@ -462,12 +517,17 @@ def wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, bo
 
 @njit(**NJIT, inline="always")
 def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wall_k, base, lim,
-              wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+              wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear):
     # The wall elements of sphere s closer than the skin: their number k, written (unsorted) to
-    # wall_k[base:base + k] where base + k < lim (lim = 0: count only).
+    # wall_k[base:base + k] where base + k < lim (lim = 0: count only).  sclear[s] receives how far the
+    # sphere must move against the walls to touch an element it did not list: at least the skin; for a
+    # plain element |gap| - r, gap being the distance from the centre to the element's surface (the
+    # plane, the rectangle, the cylinder's mantle, the triangle: contact needs it below r), where closest
+    # reports it, else 0 (then the skin); the skin with fixed-sphere elements (not traced one by one).
     nwp = wplain.shape[0]
     nws = wsph.shape[0]
     k = 0
+    clear = math.inf
     for e in range(nwp):
         w = wplain[e]
         y0, y1, y2 = to_reference(wall_body[w], x[s, 0], x[s, 1], x[s, 2], body_rot, body_pivot0, body_pivot)
@@ -476,7 +536,12 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
             if base + k < lim:
                 wall_k[base + k] = w
             k += 1
+        else:
+            clear = min(clear, abs(gap) - r[s])
+    # 1 - 1e-9: round-off of the two distances must not make the bound exceed the truth
+    sclear[s] = max(skin, clear * (1.0 - 1e-9))
     if nws > 0:
+        sclear[s] = skin
         h = wgrid[3]
         nb = int(wgrid[4])
         i0 = int(math.floor((x[s, 0] - wgrid[0]) / h))
@@ -506,7 +571,7 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
 
 @njit(**NJIT_PARALLEL)
 def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, counts,
-              row_start, wall_k, fill, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+              row_start, wall_k, fill, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear):
     """Count or write, for each sphere, the wall elements closer than the skin (rows sorted by element).
 
     The elements ``wplain`` (planes, rectangles, cylinders, triangles) are tested one by one; the
@@ -521,17 +586,17 @@ def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0
         if fill:
             base = row_start[s]
             k = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wall_k,
-                          base, base + counts[s], wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                          base, base + counts[s], wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
             if nws > 0:
                 _sort_row(wall_k, base, base + k)
         else:
             counts[s] = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot,
-                                  wall_k, 0, 0, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                                  wall_k, 0, 0, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
 
 
 @njit(**NJIT_PARALLEL)
 def wall_scan_arena(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, counts, row_start,
-                    scratch, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+                    scratch, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear):
     """:func:`pair_scan_arena` for the wall candidates: one pass into scratch arenas laid out by the
     current wall-contact list ``row_start``, each row's count to ``counts`` (then :func:`arenas_fit`,
     :func:`compact_arenas`, whose row sort leaves the plain elements' increasing order as it is)."""
@@ -540,14 +605,14 @@ def wall_scan_arena(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_
         cur = _arena(row_start, blk, ROW_BLOCKS)
         for s in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
             k = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, scratch,
-                          cur, hi, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                          cur, hi, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
             counts[s] = k
             cur += k
 
 
 @njit(**NJIT)
 def wall_scan_once(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, row_start, wall_k,
-                   wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz):
+                   wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear):
     """Serial one-pass :func:`wall_scan` (as :func:`pair_scan_once`); returns the total."""
     m = x.shape[0]
     nws = wsph.shape[0]
@@ -556,12 +621,24 @@ def wall_scan_once(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_p
     for s in range(m):
         row_start[s] = total
         k = _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wall_k,
-                      total, cap, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                      total, cap, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
         if nws > 0 and total + k <= cap:
             _sort_row(wall_k, total, total + k)
         total += k
     row_start[m] = total
     return total
+
+
+@njit(**NJIT)
+def clump_clearance(sclear, clump_start, cclear):
+    """cclear[c]: the least clearance (``_wall_row``'s sclear) of clump c's spheres.  Serial (one read a sphere):
+    the serial rebuild calls it too, and a serial kernel loaded from the cache that calls a parallel one
+    crashes when nothing in the process has started Numba's threads (seen in the tests)."""
+    for c in range(cclear.shape[0]):
+        best = math.inf
+        for s in range(clump_start[c], clump_start[c + 1]):
+            best = min(best, sclear[s])
+        cclear[c] = best
 
 
 @njit(**NJIT)

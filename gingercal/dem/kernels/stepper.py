@@ -1,14 +1,13 @@
 """The compiled stepping loop: N steps of the whole engine in one call, with Verlet-list rebuilds inside.
 
-Status codes written to ``info[1]``: 0 done, 1 a rebuild needs more pair / wall-contact capacity
-(``info[3]``, ``info[4]`` give the sizes; nothing was modified, the caller grows the arrays and
+Status codes written to ``info[1]``: 0 done, 1 a rebuild needs more pair / wall-contact / clump-pair capacity
+(``info[3]``, ``info[4]``, ``info[7]`` give the sizes; nothing was modified, the caller grows the arrays and
 resumes the same step with ``info[5] = 1``), 2 a NaN appeared, 3 a clump exceeded ``max_speed``.
 ``info[0]`` counts the steps completed, ``info[2]`` the rebuilds.
 """
 
 from __future__ import annotations
 
-import math
 import types
 
 from numba import njit
@@ -16,8 +15,8 @@ from numba import njit
 from gingercal.dem.kernels.forces import pair_forces, sphere_forces_kick
 from gingercal.dem.kernels.integrate import (
     kick_drift_place,
-    max_of,
     move_wall_bodies,
+    needs_rebuild,
     place_spheres,
     wall_displacement,
 )
@@ -26,6 +25,8 @@ from gingercal.dem.kernels.neighbours import (
     arenas_fit,
     bin_spheres,
     carry_history,
+    clump_clearance,
+    clump_pair_scan,
     compact_arenas,
     grid_setup,
     pair_scan,
@@ -75,7 +76,8 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
             old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type, wall_body, wall_geom, body_rot,
             body_pivot0, body_pivot, build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr,
             old_wstart, old_wk, old_wht, old_whr, wscratch, sx_build, wplain, wsph, wsph_x, wgrid, wcell_of,
-            wcell_start, wcell_list, wcell_xyz, rolling_hist, info):
+            wcell_start, wcell_list, wcell_xyz, cpos, clump_start, cbr, cid, cgrid, ccell_of, ccell_start, ccell_list,
+            ccell_xyz, cc_start, cc_list, sclear, cclear, rolling_hist, info):
     """Rebuild the pair list and the wall candidates, carrying histories over; 0, or GROW if too small.
 
     The parallel build scans once into scratch arenas sized by the current lists (``tlist`` for the
@@ -84,18 +86,38 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
     build (``_ONE_PASS``) scans once with running offsets after keeping a copy of the current lists,
     and puts that copy back when the new lists do not fit: either way GROW leaves the lists and
     histories as they were.
+
+    With the clumps' broad phase (``cbr``, their bounding radii, not empty) the clumps are binned instead
+    of the spheres and :func:`clump_pair_scan` lists the clump pairs whose bounding spheres are closer
+    than the skin; the sphere rows are then scanned through them (``neighbours._pair_row_clumps``): the
+    same lists.  GROW with ``info[7]`` > 0 asks for more clump-pair slots (``cc_list``).
     """
     m = sx.shape[0]
-    grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
-    bin_spheres(sx, grid, cell_of, cell_start, cell_list, cell_xyz)
+    info[7] = 0
+    if cbr.shape[0] > 0:
+        cmax = 0.0
+        for c in range(cbr.shape[0]):
+            cmax = max(cmax, cbr[c])
+        grid_setup(cpos, cmax, skin, ccell_start.shape[0] - 1, cgrid)
+        bin_spheres(cpos, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz)
+        ncc = clump_pair_scan(cpos, cbr, cid, skin, cgrid, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list)
+        if ncc > cc_list.shape[0]:
+            info[3] = 0
+            info[4] = 0
+            info[7] = ncc
+            return GROW
+    else:
+        grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
+        bin_spheres(sx, grid, cell_of, cell_start, cell_list, cell_xyz)
     wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
                      wcell_of, wcell_start, wcell_list, wcell_xyz)
     if _ONE_PASS:
         _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
                     old_wstart, old_wk, old_wht, old_whr, rolling_hist)
-        npairs = pair_scan_once(sx, sr, sclump, skin, grid, cell_start, cell_list, cell_xyz, row_start, pair_j)
+        npairs = pair_scan_once(sx, sr, sclump, skin, grid, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                                cc_start, cc_list, row_start, pair_j)
         nwall = wall_scan_once(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot,
-                               wall_start, wall_k, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                               wall_start, wall_k, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
         if npairs > pair_j.shape[0] or nwall > wall_k.shape[0]:
             for s in range(m + 1):
                 row_start[s] = old_start[s]
@@ -111,19 +133,20 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
         # one pass into scratch arenas (tlist, rebuilt below) when they hold the new rows, else count first
         arena = arena_size(row_start) <= tlist.shape[0]
         if arena:
-            pair_scan_arena(sx, sr, sclump, skin, grid, cell_start, cell_list, cell_xyz, counts, row_start, tlist)
+            pair_scan_arena(sx, sr, sclump, skin, grid, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                            cc_start, cc_list, counts, row_start, tlist)
             arena = arenas_fit(row_start, counts)
         if not arena:
-            pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j,
-                      False)
+            pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                      cc_start, cc_list, counts, row_start, pair_j, False)
         warena = arena_size(wall_start) <= wscratch.shape[0]
         if warena:
             wall_scan_arena(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
-                            wall_start, wscratch, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                            wall_start, wscratch, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
             warena = arenas_fit(wall_start, wcounts)
         if not warena:
             wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
-                      wall_start, wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                      wall_start, wall_k, False, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
         npairs = 0
         nwall = 0
         for s in range(m):
@@ -139,17 +162,18 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
         if arena:
             compact_arenas(old_start, tlist, row_start, pair_j)
         else:
-            pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start,
-                      pair_j, True)
+            pair_scan(sx, sr, sclump, skin, grid, cell_of, cell_start, cell_list, cell_xyz, cpos, cbr, clump_start,
+                      cc_start, cc_list, counts, row_start, pair_j, True)
         prefix(wcounts, wall_start)
         if warena:
             compact_arenas(old_wstart, wscratch, wall_start, wall_k)
         else:
             wall_scan(sx, sr, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wcounts,
-                      wall_start, wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz)
+                      wall_start, wall_k, True, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear)
     carry_history(row_start, pair_j, old_start, old_j, m, old_ht, old_hr, ht, hr, rolling_hist)
     transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist)
     carry_history(wall_start, wall_k, old_wstart, old_wk, m, old_wht, old_whr, wht, whr, rolling_hist)
+    clump_clearance(sclear, clump_start, cclear)
     for s in range(m):
         for k in range(3):
             sx_build[s, k] = sx[s, k]
@@ -174,6 +198,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
               wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega,
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
               old_whr, wact, wscratch, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
+              cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list, cbox, cclear, sclear,
               E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
@@ -195,21 +220,21 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         force = True
         nsteps = 1
         dt = 0.0
-        place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp)
+        place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
     for k in range(nsteps):
         if not (resume and k == 0):
             kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start,
-                             soffset, sx, sx_build, cdisp)
+                             soffset, sx, sx_build, cdisp, cbox)
             move_wall_bodies(body_rot, body_pivot, body_vel, body_omega, dt)
-        disp = math.sqrt(max_of(cdisp))
         wdisp = wall_displacement(body_rot, body_pivot, build_rot, build_pivot, reach)
-        if force or 2.0 * disp > skin or disp + wdisp > skin:
+        if force or needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
             status = rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start,
                              pair_j, ht, hr, old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type,
                              wall_body, wall_geom, body_rot, body_pivot0, body_pivot, build_rot, build_pivot, reach,
                              wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht, old_whr, wscratch,
                              sx_build, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
-                             rolling_hist, info)
+                             cpos, clump_start, cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz,
+                             cc_start, cc_list, sclear, cclear, rolling_hist, info)
             if status != OK:
                 info[1] = status
                 info[5] = 0 if prime else 1
