@@ -221,8 +221,12 @@ class Simulation:
         cap_p = 3 * m + 64
         cap_w = m // 2 + 16 if w["wall_type"].shape[0] else 1
         # cells of the dense grid (used while the spheres' bounding box holds at most this many cells:
-        # a falling column of clumps, a pile in its cylinder) or hash buckets (a power of two below this)
+        # a falling column of clumps, a pile in its cylinder) or hash buckets (a power of two below this);
+        # none with the clumps' broad phase, which bins the clumps instead (~100 bytes a sphere saved)
         ncell = max(64, 8 * m)
+        mg = m
+        if self._broad(m, n):
+            ncell = mg = 0
         f8 = np.float64
         a: dict[str, np.ndarray] = {}
         a["cpos"] = state.pos.copy()
@@ -247,10 +251,10 @@ class Simulation:
         a["st"] = np.zeros((m, 3))
         a["esph"] = np.zeros((m, 4))
         a["grid"] = np.zeros(7)
-        a["cell_of"] = np.zeros(m, dtype=np.int64)
+        a["cell_of"] = np.zeros(mg, dtype=np.int64)
         a["cell_start"] = np.zeros(ncell + 1, dtype=np.int64)
-        a["cell_list"] = np.zeros(m, dtype=np.int64)
-        a["cell_xyz"] = np.zeros((m, 3), dtype=np.int64)
+        a["cell_list"] = np.zeros(mg, dtype=np.int64)
+        a["cell_xyz"] = np.zeros((mg, 3), dtype=np.int64)
         a["counts"] = np.zeros(m, dtype=np.int64)
         a["row_start"] = np.zeros(m + 1, dtype=np.int64)
         a["old_start"] = np.zeros(m + 1, dtype=np.int64)
