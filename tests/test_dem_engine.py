@@ -380,6 +380,39 @@ def test_the_sphere_path_matches_the_general_clump_path(model):
     assert ef["dissipated_rolling"] > 0
 
 
+@pytest.mark.parametrize("model", ["cdt", "cdt_liggghts", "epsd"])
+def test_the_plain_force_kernels_equal_the_general_ones_with_the_optional_laws_off(model):
+    # the stepping loop calls clones of the force kernels with the optional laws compiled out
+    # (forces._OPTIONAL) when none is on; on the same state they must give the same bits
+    import inspect
+
+    from gingercal.dem.kernels import forces, stepper
+
+    state, walls = _sphere_pile()
+    sim = Simulation(state, table(mur=0.2), walls, EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model=model))
+    sim.run(150)
+    assert sim.contact_count() > 40 and int(sim.a["wall_start"][-1]) > 20
+    s = sim.settings
+    scalars = dict(dt=sim.dt, model=s.rolling_code, clip=s.clip_tension, epsd_damping=s.epsd_damping,
+                   rolling_hist=model == "epsd", alpha=0.0, vref=1.0, kappa=1.0, gx=0.0, gy=0.0,
+                   gz=-60.0)
+    written = ["ht", "hr", "pair_f", "pair_tj", "sf", "st", "esph", "wht", "whr", "wact", "cvel", "cL", "cforce",
+               "ctorque"]
+    start = {k: sim.a[k].copy() for k in written}
+    results = []
+    for pair, kick in [(forces.pair_forces, forces.sphere_forces_kick),
+                       (stepper.pair_forces_plain, stepper.sphere_forces_kick_plain)]:
+        for k in written:
+            sim.a[k][...] = start[k]
+        for f in (pair, kick):
+            f(*[sim.a[k] if k in sim.a else scalars[k] for k in inspect.signature(f.py_func).parameters])
+        results.append({k: sim.a[k].copy() for k in written})
+    general, plain = results
+    assert np.abs(general["pair_f"]).max() > 0 and np.abs(general["cforce"]).max() > 0
+    for k in written:
+        assert np.array_equal(general[k], plain[k]), k
+
+
 def test_a_single_sphere_off_its_centre_of_mass_keeps_the_general_path():
     st = spheres(np.array([[0.0, 0.0, 0.01], [0.02, 0.0, 0.01]]), 0.004, SOFT.density)
     st.sphere_offset[1] = (0.001, 0.0, 0.0)  # an eccentric sphere: its centre is not the clump's position

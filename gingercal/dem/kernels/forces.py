@@ -30,6 +30,11 @@ from gingercal.dem.kernels.rotation import quat_rotate_inv
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_reference
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
+# False in the "plain" clones of the force kernels (stepper.py; a compile-time constant to Numba): the
+# optional laws (speed-dependent restitution, anisotropic friction, cohesion) and their tests are
+# compiled out.  The stepping loop calls the plain clones when none of them is on.
+_OPTIONAL = True
+
 
 @njit(**NJIT, inline="always")
 def long_axis(cquat, c):
@@ -73,7 +78,7 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
                 if d2 >= rsum * rsum:
                     # not touching: the contact (if any) ended, its history with it
                     ht[p, 0] = ht[p, 1] = ht[p, 2] = 0.0
-                    if alpha > 0.0:
+                    if _OPTIONAL and alpha > 0.0:
                         ht[p, 3] = 0.0
                     if rolling_hist:
                         hr[p, 0] = hr[p, 1] = hr[p, 2] = 0.0
@@ -82,38 +87,53 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
                     continue
                 d = math.sqrt(d2)
                 delta = rsum - d
-                nx = dx / d
-                ny = dy / d
-                nz = dz / d
+                inv = 1.0 / d
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
                 cj = sclump[j]
                 ai = sr[i] - 0.5 * delta
                 aj = sr[j] - 0.5 * delta
-                c0 = sx[i, 0] + ai * nx
-                c1 = sx[i, 1] + ai * ny
-                c2 = sx[i, 2] + ai * nz
-                # lever arms from the clumps' centres of mass to the contact point
-                a0 = c0 - cpos[ci, 0]
-                a1 = c1 - cpos[ci, 1]
-                a2 = c2 - cpos[ci, 2]
-                b0 = c0 - cpos[cj, 0]
-                b1 = c1 - cpos[cj, 1]
-                b2 = c2 - cpos[cj, 2]
-                v0 = (cvel[ci, 0] + cw[ci, 1] * a2 - cw[ci, 2] * a1) - (cvel[cj, 0] + cw[cj, 1] * b2 - cw[cj, 2] * b1)
-                v1 = (cvel[ci, 1] + cw[ci, 2] * a0 - cw[ci, 0] * a2) - (cvel[cj, 1] + cw[cj, 2] * b0 - cw[cj, 0] * b2)
-                v2 = (cvel[ci, 2] + cw[ci, 0] * a1 - cw[ci, 1] * a0) - (cvel[cj, 2] + cw[cj, 0] * b1 - cw[cj, 1] * b0)
-                Rs = sr[i] * sr[j] / (sr[i] + sr[j])
+                if csph[ci] and csph[cj]:
+                    # two spheres at their clumps' centres of mass: the lever arms are ai n and -aj n, so
+                    # v = v_i - v_j + (ai ω_i + aj ω_j) × n (no arm vectors; the rolling arms are ai, aj)
+                    a0 = a1 = a2 = b0 = b1 = b2 = 0.0
+                    g0 = ai * cw[ci, 0] + aj * cw[cj, 0]
+                    g1 = ai * cw[ci, 1] + aj * cw[cj, 1]
+                    g2 = ai * cw[ci, 2] + aj * cw[cj, 2]
+                    v0 = cvel[ci, 0] - cvel[cj, 0] + (g1 * nz - g2 * ny)
+                    v1 = cvel[ci, 1] - cvel[cj, 1] + (g2 * nx - g0 * nz)
+                    v2 = cvel[ci, 2] - cvel[cj, 2] + (g0 * ny - g1 * nx)
+                else:
+                    c0 = sx[i, 0] + ai * nx
+                    c1 = sx[i, 1] + ai * ny
+                    c2 = sx[i, 2] + ai * nz
+                    # lever arms from the clumps' centres of mass to the contact point
+                    a0 = c0 - cpos[ci, 0]
+                    a1 = c1 - cpos[ci, 1]
+                    a2 = c2 - cpos[ci, 2]
+                    b0 = c0 - cpos[cj, 0]
+                    b1 = c1 - cpos[cj, 1]
+                    b2 = c2 - cpos[cj, 2]
+                    v0 = (cvel[ci, 0] + cw[ci, 1] * a2 - cw[ci, 2] * a1) - (cvel[cj, 0] + cw[cj, 1] * b2
+                                                                             - cw[cj, 2] * b1)
+                    v1 = (cvel[ci, 1] + cw[ci, 2] * a0 - cw[ci, 0] * a2) - (cvel[cj, 1] + cw[cj, 2] * b0
+                                                                             - cw[cj, 0] * b2)
+                    v2 = (cvel[ci, 2] + cw[ci, 0] * a1 - cw[ci, 1] * a0) - (cvel[cj, 2] + cw[cj, 0] * b1
+                                                                             - cw[cj, 1] * b0)
+                Rs = sr[i] * sr[j] / rsum
                 ms = cmass[ci] * cmass[cj] / (cmass[ci] + cmass[cj])
                 mi = smat[i]
                 mj = smat[j]
                 Es = E_star[mi, mj]
                 b = beta[mi, mj]
-                if alpha > 0.0:
+                if _OPTIONAL and alpha > 0.0:
                     if ht[p, 3] == 0.0:
                         # first step of overlap: record the normal approach speed (>= 1e-3 m/s, so never 0)
                         ht[p, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
                     b = effective_beta(restitution[mi, mj], ht[p, 3], alpha, vref)
                 mu = mu_s[mi, mj]
-                if kappa != 1.0:
+                if _OPTIONAL and kappa != 1.0:
                     ai0, ai1, ai2 = long_axis(cquat, ci)
                     aj0, aj1, aj2 = long_axis(cquat, cj)
                     mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, ht[p, 0], ht[p, 1], ht[p, 2], kappa, ai0, ai1,
@@ -122,7 +142,8 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
                     delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], b, mu, clip, dt,
                     ht[p, 0], ht[p, 1], ht[p, 2])
                 # linear cohesion toward j (docs/contact-law.md); its energy: kernels/energy.py
-                fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
+                if _OPTIONAL:
+                    fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
                 ht[p, 0] = h0
                 ht[p, 1] = h1
                 ht[p, 2] = h2
@@ -314,7 +335,7 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
                                                                    wall_body, wall_geom, body_rot, body_pivot0, body_pivot)
                 if wact[q] == 0 or not hit:
                     wht[q, 0] = wht[q, 1] = wht[q, 2] = 0.0
-                    if alpha > 0.0:
+                    if _OPTIONAL and alpha > 0.0:
                         wht[q, 3] = 0.0
                     if rolling_hist:
                         whr[q, 0] = whr[q, 1] = whr[q, 2] = 0.0
@@ -352,19 +373,20 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
                 if wall_type[w] == SPHERE:
                     Rs = r * wall_geom[w, 3] / (r + wall_geom[w, 3])
                 bw = beta[mi, mj]
-                if alpha > 0.0:
+                if _OPTIONAL and alpha > 0.0:
                     if wht[q, 3] == 0.0:
                         wht[q, 3] = max(v0 * nx + v1 * ny + v2 * nz, 1e-3)
                     bw = effective_beta(restitution[mi, mj], wht[q, 3], alpha, vref)
                 mu = mu_s[mi, mj]
-                if kappa != 1.0:
+                if _OPTIONAL and kappa != 1.0:
                     ax, ay, az = long_axis(cquat, c)
                     mu *= anisotropy_factor(nx, ny, nz, v0, v1, v2, dt, wht[q, 0], wht[q, 1], wht[q, 2], kappa, ax, ay,
                                             az, 0.0, 0.0, 0.0, False)
                 fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
                     delta, nx, ny, nz, v0, v1, v2, Rs, cmass[c], Es, G_star[mi, mj], bw, mu, clip, dt,
                     wht[q, 0], wht[q, 1], wht[q, 2])
-                fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
+                if _OPTIONAL:
+                    fx, fy, fz = with_cohesion(cohesion[mi, mj], Rs, delta, nx, ny, nz, fx, fy, fz)
                 wht[q, 0] = h0
                 wht[q, 1] = h1
                 wht[q, 2] = h2

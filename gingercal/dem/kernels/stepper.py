@@ -40,7 +40,7 @@ from gingercal.dem.kernels.neighbours import (
     wall_scan_once,
     wall_sphere_grid,
 )
-from gingercal.numba_config import NJIT
+from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
 
@@ -189,6 +189,15 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
     return OK
 
 
+@njit(**NJIT, inline="always")
+def _any_positive(table):
+    for a in range(table.shape[0]):
+        for b in range(table.shape[1]):
+            if table[a, b] > 0.0:
+                return True
+    return False
+
+
 @njit(**NJIT)
 def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_interval, max_speed, alpha, vref, kappa,
               cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cdisp, clump_start, cwn, csph,
@@ -211,6 +220,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     """
     resume = info[5] == 1
     force = info[6] == 1 or resume
+    # none of the optional laws on: the force kernels' clones without them (forces._OPTIONAL)
+    plain = not (alpha > 0.0) and kappa == 1.0 and not _any_positive(cohesion)
     info[5] = 0
     prime = nsteps == 0
     if prime:
@@ -243,14 +254,25 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             info[6] = 0
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
-        pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start, pair_j, ht, hr,
-                    pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
-                    epsd_damping, dt, rolling_hist, alpha, vref, kappa)
-        sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart, tlist,
-                           pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat,
-                           wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star,
-                           G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
-                           alpha, vref, kappa, clump_start, cL, cforce, ctorque, g0, g1, g2)
+        if plain:
+            pair_forces_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start,
+                              pair_j, ht, hr, pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r,
+                              cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa)
+            sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart,
+                                     tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body,
+                                     wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf,
+                                     st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
+                                     epsd_damping, dt, rolling_hist, alpha, vref, kappa, clump_start, cL, cforce,
+                                     ctorque, g0, g1, g2)
+        else:
+            pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start, pair_j, ht,
+                        hr, pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution,
+                        model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa)
+            sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart, tlist,
+                               pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body, wall_mat,
+                               wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st, esph, E_star,
+                               G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt,
+                               rolling_hist, alpha, vref, kappa, clump_start, cL, cforce, ctorque, g0, g1, g2)
         if prime:
             break
         info[0] += 1
@@ -273,15 +295,25 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
 # compiled with the serial flags (prange runs as range); each gets its own qualified name so that
 # Numba's cache keeps the two compilations apart.
 
-def _serial(dispatcher, replace=None):
+def _clone(dispatcher, suffix, replace=None, flags=NJIT):
+    # the function under a new qualified name (Numba's cache key) with some of its globals replaced
     f = dispatcher.py_func
     g = dict(f.__globals__)
     g.update(replace or {})
-    clone = types.FunctionType(f.__code__, g, f.__name__ + "_serial", f.__defaults__, f.__closure__)
-    clone.__qualname__ = f.__qualname__ + "_serial"
+    clone = types.FunctionType(f.__code__, g, f.__name__ + suffix, f.__defaults__, f.__closure__)
+    clone.__qualname__ = f.__qualname__ + suffix
     clone.__module__ = f.__module__
     clone.__doc__ = f.__doc__
-    return njit(**NJIT)(clone)
+    return njit(**flags)(clone)
+
+
+def _serial(dispatcher, replace=None):
+    return _clone(dispatcher, "_serial", replace)
+
+
+# The force kernels without the optional laws (forces._OPTIONAL), parallel and serial
+pair_forces_plain = _clone(pair_forces, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
+sphere_forces_kick_plain = _clone(sphere_forces_kick, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
 
 
 _pair_scan_s = _serial(pair_scan)
@@ -295,4 +327,6 @@ run_steps_serial = _serial(run_steps, {
     "place_spheres": _serial(place_spheres),
     "pair_forces": _serial(pair_forces),
     "sphere_forces_kick": _serial(sphere_forces_kick),
+    "pair_forces_plain": _clone(pair_forces, "_plain_serial", {"_OPTIONAL": False}),
+    "sphere_forces_kick_plain": _clone(sphere_forces_kick, "_plain_serial", {"_OPTIONAL": False}),
 })
