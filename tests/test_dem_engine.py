@@ -421,6 +421,85 @@ def test_a_single_sphere_off_its_centre_of_mass_keeps_the_general_path():
     assert np.allclose(sim.sphere_positions()[1], [0.021, 0.0, 0.01])
 
 
+def _mesh_tube_scene(seed=2):
+    # spheres dropped into a tube of long triangles (full-height sides, fan-shaped floor) tilted a little,
+    # so that the triangles' grid has to bisect them; the tube turns about its axis
+    import trimesh
+
+    tube = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=20)
+    tube.apply_translation([0.0, 0.0, 0.06])
+    rot = trimesh.transformations.rotation_matrix(0.05, [1.0, 0.0, 0.0])
+    tube.apply_transform(rot)
+    rng = np.random.default_rng(seed)
+    g = (np.arange(5) - 2) * 0.0095
+    pos = np.stack(np.meshgrid(g, g, np.arange(5) * 0.0095 + 0.012, indexing="ij"), -1).reshape(-1, 3)
+    pos = pos[np.hypot(pos[:, 0], pos[:, 1]) < 0.022] + rng.uniform(-0.0005, 0.0005, (1, 3))
+    st = spheres(pos, 0.004, SOFT.density, velocities=rng.normal(0.0, 0.3, pos.shape))
+    return st, TriangleMesh(np.asarray(tube.vertices), np.asarray(tube.faces))
+
+
+def test_a_mesh_found_through_its_triangles_grid_moves_as_when_tested_triangle_by_triangle(monkeypatch):
+    # the rebuild finds a mesh's triangles through a grid of proxies (the pieces of each triangle's longest-edge
+    # bisection); with every triangle tested one by one instead (MAX_TRIANGLE_PROXIES = 0) the lists hold the
+    # same elements, so the run is the same to the bit
+    st, mesh = _mesh_tube_scene()
+    s = EngineSettings(gravity=(0.0, 0.0, -80.0), skin=0.001, max_impact_speed=1.0)
+    sims = []
+    for cap in (simulation_module.MAX_TRIANGLE_PROXIES, 0):
+        monkeypatch.setattr(simulation_module, "MAX_TRIANGLE_PROXIES", cap)
+        sim = Simulation(st, table(), [mesh], s)
+        sim.set_wall_motion(0, angular_velocity=(0.0, 0.0, 3.0))
+        sims.append(sim)
+    grid, plain = sims
+    ntri = grid.a["wall_type"].shape[0]
+    assert grid.a["wplain"].size == 0 and grid.a["wsph"].size > 3 * ntri  # every triangle cut into pieces
+    assert plain.a["wsph"].size == 0 and plain.a["wplain"].size == ntri
+    for _ in range(4):
+        for sim in sims:
+            sim.run(250)
+        assert np.array_equal(grid.a["cpos"], plain.a["cpos"]) and np.array_equal(grid.a["cL"], plain.a["cL"])
+    assert int(grid.a["wall_start"][-1]) > 20 and grid.contact_count() > 20 and grid.rebuilds > 3
+
+
+def test_the_triangles_grid_clearance_is_never_above_the_distance_to_an_unlisted_triangle():
+    # sclear[s] may exceed the skin only where every triangle the sphere did not list is farther than it (with
+    # one sphere size the grid's bound for the triangles it does not visit is the skin itself)
+    from gingercal.dem.kernels.wall_geometry import closest, to_reference
+
+    st, mesh = _mesh_tube_scene(seed=5)
+    sim = Simulation(st, table(), [mesh], EngineSettings(gravity=(0.0, 0.0, -80.0), skin=0.001, max_impact_speed=1.0))
+    sim.set_wall_motion(0, angular_velocity=(0.0, 0.0, 3.0))
+    sim.run(300)
+    sim.run(1)  # (the lists and clearances are those of the last rebuild)
+    a = sim.a
+    assert sim.rebuilds > 1
+    x, r = a["sx_build"], a["sr"]
+    near = 0
+    for i in range(x.shape[0]):
+        listed = set(a["wall_k"][a["wall_start"][i]:a["wall_start"][i + 1]].tolist())
+        y = to_reference(0, x[i, 0], x[i, 1], x[i, 2], a["build_rot"], a["body_pivot0"], a["build_pivot"])
+        gaps = [abs(closest(a["wall_type"][w], a["wall_geom"][w], *y, r[i], 0.001)[1]) - r[i]
+                for w in range(a["wall_type"].shape[0]) if w not in listed]
+        assert 0.001 <= a["sclear"][i] <= min(gaps) + 1e-15
+        near += min(gaps) < 0.001 + 0.004  # within the skin and a proxy radius: what a lax bound would miss
+    assert near > 10
+
+
+def test_triangles_are_cut_into_pieces_no_longer_than_the_reach():
+    tri = np.array([[[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.004, 0.0]],  # long and thin
+                    [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]],
+                    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])  # a floor: too many pieces
+    pieces = simulation_module._bisect_triangles(tri, 0.005, 1024)
+    assert pieces[2] is None
+    for t, p in zip(tri[:2], pieces[:2]):
+        edges = np.linalg.norm(p - np.roll(p, -1, axis=1), axis=2)
+        assert edges.max() <= 0.005
+        area = lambda q: 0.5 * np.linalg.norm(np.cross(q[..., 1, :] - q[..., 0, :], q[..., 2, :] - q[..., 0, :]),  # noqa: E731
+                                               axis=-1)
+        assert area(p).sum() == pytest.approx(area(t), rel=1e-12)
+    assert 60 <= pieces[0].shape[0] <= 1024
+
+
 def test_parallel_rebuild_with_walls_is_bit_identical_to_the_serial_one():
     # the parallel rebuild scans pairs and wall candidates once into arenas (tlist, wscratch), the
     # serial one with running offsets: the same lists, histories and trajectories

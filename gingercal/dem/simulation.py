@@ -13,7 +13,7 @@ import numpy as np
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
 from gingercal.dem.kernels.energy import elastic_energy
 from gingercal.dem.kernels.stepper import GROW, NAN, OK, RUNAWAY, run_steps, run_steps_serial
-from gingercal.dem.kernels.wall_geometry import SPHERE
+from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
 from gingercal.dem.settings import (
     BROAD_MIN_SPHERES_PER_CLUMP,
     MIN_STEPS_PER_CONTACT,
@@ -58,6 +58,47 @@ def hertz_contact_time(m_star: float, R_star: float, E_star: float, v: float) ->
     return 2.868 * (m_star ** 2 / (R_star * E_star ** 2 * v)) ** 0.2
 
 
+#: A triangle cut into more pieces than this for the wall grid is tested one by one instead (Simulation._wall_index)
+MAX_TRIANGLE_PROXIES = 1024
+
+
+def _bisect_triangles(tris: np.ndarray, edge: float, cap: int) -> list:
+    """Each triangle (t, 3, 3) cut by longest-edge bisection until no edge exceeds ``edge``: a list of (p, 3, 3)
+    arrays of pieces in a fixed order, or None for a triangle that would need more than ``cap`` pieces."""
+    t = tris.shape[0]
+    e = np.linalg.norm(tris - np.roll(tris, -1, axis=1), axis=2)
+    longest = e.max(axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    height = np.maximum(2.0 * area / np.maximum(longest, 1e-300), edge)
+    ok = 2.0 * np.ceil(longest / edge) * np.ceil(height / edge) <= cap  # a floor of two triangles: one by one
+    todo, owner = tris[ok], np.flatnonzero(ok)
+    done, done_owner = [], []
+    while todo.shape[0]:
+        d = np.linalg.norm(todo - np.roll(todo, -1, axis=1), axis=2)  # edge i joins vertex i and i + 1
+        i = np.argmax(d, axis=1)
+        split = d[np.arange(todo.shape[0]), i] > edge
+        done.append(todo[~split])
+        done_owner.append(owner[~split])
+        todo, owner, i = todo[split], owner[split], i[split]
+        k = np.arange(todo.shape[0])
+        va, vb, vc = todo[k, i], todo[k, (i + 1) % 3], todo[k, (i + 2) % 3]
+        vm = 0.5 * (va + vb)
+        todo = np.concatenate([np.stack([va, vm, vc], axis=1), np.stack([vm, vb, vc], axis=1)])
+        owner = np.concatenate([owner, owner])
+        if np.bincount(owner, minlength=t).max(initial=0) > cap:  # drop the triangles past the cap
+            over = np.bincount(owner, minlength=t) > cap
+            keep = ~over[owner]
+            todo, owner = todo[keep], owner[keep]
+            ok &= ~over
+    pieces = np.concatenate(done) if done else np.zeros((0, 3, 3))
+    po = np.concatenate(done_owner) if done_owner else np.zeros(0, dtype=np.int64)
+    order = np.argsort(po, kind="stable")  # by triangle, in the order of the bisection: deterministic
+    pieces, po = pieces[order], po[order]
+    bounds = np.searchsorted(po, np.arange(t + 1))
+    counts = bounds[1:] - bounds[:-1]
+    return [pieces[bounds[j]:bounds[j + 1]] if ok[j] and counts[j] <= cap else None for j in range(t)]
+
+
 class Simulation:
     """A DEM system of clumps and walls advanced by the compiled engine.
 
@@ -98,8 +139,11 @@ class Simulation:
         self._args: list | None = None  # run_steps' array arguments (see _kernel_args)
         if _restore is not None:
             self.a = _restore["arrays"]
-            if "wplain" not in self.a:  # a checkpoint from before the fixed-sphere walls
-                self.a.update(self._wall_index(self.a["wall_type"]))
+            if "wplain" not in self.a or self.a["wsph_x"].shape[1] != 7:
+                # a checkpoint from before the fixed-sphere walls or the triangles' grid: the lists it holds are
+                # those the new index finds (the same elements), only the scan differs
+                self.a.update(self._wall_index(self.a["wall_type"], self.a["wall_geom"],
+                                               float(self.a["sr"].max()) + float(_restore["skin"])))
             if "order" not in self.a:  # a checkpoint from before the spatial order: the input's
                 self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
             m = self.a["sr"].shape[0]
@@ -270,7 +314,7 @@ class Simulation:
         a["wall_start"] = np.zeros(m + 1, dtype=np.int64)
         a["old_wstart"] = np.zeros(m + 1, dtype=np.int64)
         self._alloc_walls(a, cap_w, rolling_hist, hist_w)
-        a.update(self._wall_index(w["wall_type"]))
+        a.update(self._wall_index(w["wall_type"], w["wall_geom"], float(state.sphere_radius.max()) + self.skin))
         a.update(self._broad_arrays(state.clump_start, state.sphere_offset, state.sphere_radius))
         a.update(self._trigger_arrays(n, m, self.skin))
         tab = self.materials.arrays()
@@ -356,13 +400,39 @@ class Simulation:
         a.update(new)
 
     @staticmethod
-    def _wall_index(wall_type: np.ndarray) -> dict[str, np.ndarray]:
-        # the fixed-sphere elements are found through their own cell grid, the others one by one
-        sph = np.flatnonzero(wall_type == SPHERE).astype(np.int64)
-        k = sph.shape[0]
+    def _wall_index(wall_type: np.ndarray, wall_geom: np.ndarray, reach: float) -> dict[str, np.ndarray]:
+        # The wall elements found through a cell grid of proxies (neighbours.wall_sphere_grid): each fixed
+        # sphere, and each triangle through the pieces of its longest-edge bisection down to edges of at most
+        # 2 ``reach`` (the largest sphere radius plus the skin), a proxy a piece: its centroid and its largest
+        # vertex distance.  A triangle of more than MAX_TRIANGLE_PROXIES pieces (a floor of two triangles)
+        # and the other elements are tested one by one (wplain).
+        cents, radii, owner = [], [], []
+        plain = np.ones(wall_type.shape[0], dtype=bool)
+        for w in np.flatnonzero(wall_type == SPHERE):
+            cents.append(wall_geom[w, None, 0:3])
+            radii.append(wall_geom[w, 3:4])
+            owner.append(np.array([w]))
+            plain[w] = False
+        tri = np.flatnonzero(wall_type == TRIANGLE)
+        if tri.size:
+            pieces = _bisect_triangles(wall_geom[tri, :9].reshape(-1, 3, 3), 2.0 * reach, MAX_TRIANGLE_PROXIES)
+            for t, p in zip(tri, pieces):
+                if p is None:
+                    continue
+                c = p.mean(axis=1)
+                cents.append(c)
+                radii.append(np.linalg.norm(p - c[:, None, :], axis=2).max(axis=1) * (1.0 + 1e-12))
+                owner.append(np.full(p.shape[0], t))
+                plain[t] = False
+        k = sum(o.shape[0] for o in owner)
+        wx = np.zeros((k, 7))
+        if k:
+            wx[:, 3:6] = np.concatenate(cents)
+            wx[:, 6] = np.concatenate(radii)
         ncell = max(64, 2 * k)
-        return {"wplain": np.flatnonzero(wall_type != SPHERE).astype(np.int64), "wsph": sph,
-                "wsph_x": np.zeros((k, 3)), "wgrid": np.zeros(7), "wcell_of": np.zeros(k, dtype=np.int64),
+        return {"wplain": np.flatnonzero(plain).astype(np.int64),
+                "wsph": np.concatenate(owner).astype(np.int64) if k else np.zeros(0, dtype=np.int64),
+                "wsph_x": wx, "wgrid": np.zeros(7), "wcell_of": np.zeros(k, dtype=np.int64),
                 "wcell_start": np.zeros(ncell + 1, dtype=np.int64), "wcell_list": np.zeros(k, dtype=np.int64),
                 "wcell_xyz": np.zeros((k, 3), dtype=np.int64)}
 

@@ -14,7 +14,7 @@ import math
 
 from numba import njit, prange
 
-from gingercal.dem.kernels.wall_geometry import closest, to_reference
+from gingercal.dem.kernels.wall_geometry import SPHERE, closest, to_reference
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
@@ -473,28 +473,36 @@ def transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist):
 
 
 @njit(**NJIT)
-def wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
-                     wcell_of, wcell_start, wcell_list, wcell_xyz):
-    """Bin the fixed-sphere wall elements (indices ``wsph``) into a hashed world-frame cell grid.
+def wall_sphere_grid(rmax, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x,
+                     wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz):
+    """Bin the grid's proxies into a hashed world-frame cell grid.
 
-    ``wgrid`` (7,) receives lo (3), the cell size h = r_max + R_w,max + skin (a particle sphere and a
-    wall sphere closer than the skin are then in neighbouring cells), the number of buckets and
-    two unused slots.  ``wsph_x`` (k, 3) receives the elements' current world centres.  Nothing is
-    done without sphere elements.
+    A proxy e stands for (part of) the wall element ``wsph[e]``: a fixed sphere has one, its centre and
+    radius; a triangle one per piece of its subdivision (Simulation._wall_index), the pieces' centroids,
+    the radius ρ the piece's largest vertex distance from it, so every point of the triangle lies within ρ
+    of one of its proxies; a triangle's proxies are consecutive.  ``wsph_x`` (k, 7): columns 3:6 the
+    reference-frame centre, 6 the radius; columns 0:3 receive the current world centre.  ``wgrid`` (7,)
+    receives lo (3), the cell size h = r_max + ρ_max + skin (a particle sphere and an element closer
+    than the skin then have a proxy in neighbouring cells), the number of buckets, 0 (hashed, for
+    :func:`bin_spheres`) and ρ_max, or -1 when the grid holds fixed spheres (:func:`_wall_row` then does
+    not trace the clearance).  Nothing is done without proxies.
     """
     k = wsph.shape[0]
     if k == 0:
         return
     rw = 0.0
+    spheres = False
     for e in range(k):
         w = wsph[e]
         b = wall_body[w]
-        g0 = wall_geom[w, 0] - body_pivot0[b, 0]
-        g1 = wall_geom[w, 1] - body_pivot0[b, 1]
-        g2 = wall_geom[w, 2] - body_pivot0[b, 2]
+        if wall_type[w] == SPHERE:
+            spheres = True
+        g0 = wsph_x[e, 3] - body_pivot0[b, 0]
+        g1 = wsph_x[e, 4] - body_pivot0[b, 1]
+        g2 = wsph_x[e, 5] - body_pivot0[b, 2]
         for a in range(3):
             wsph_x[e, a] = body_rot[b, a, 0] * g0 + body_rot[b, a, 1] * g1 + body_rot[b, a, 2] * g2 + body_pivot[b, a]
-        rw = max(rw, wall_geom[w, 3])
+        rw = max(rw, wsph_x[e, 6])
     lo0 = wsph_x[0, 0]
     lo1 = wsph_x[0, 1]
     lo2 = wsph_x[0, 2]
@@ -511,8 +519,19 @@ def wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, bo
     wgrid[3] = rmax + rw + skin
     wgrid[4] = nb
     wgrid[5] = 0.0  # always hashed (bin_spheres reads nx = 0)
-    wgrid[6] = 0.0
+    wgrid[6] = -1.0 if spheres else rw
     bin_spheres(wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz)
+
+
+@njit(**NJIT, inline="always")
+def _earlier_proxy_near(e, w, wsph, wcell_xyz, i0, i1, i2):
+    # whether a proxy of element w before proxy e lies in the 27 cells around cell (i0, i1, i2)
+    f = e - 1
+    while f >= 0 and wsph[f] == w:
+        if abs(wcell_xyz[f, 0] - i0) <= 1 and abs(wcell_xyz[f, 1] - i1) <= 1 and abs(wcell_xyz[f, 2] - i2) <= 1:
+            return True
+        f -= 1
+    return False
 
 
 @njit(**NJIT, inline="always")
@@ -538,10 +557,7 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
             k += 1
         else:
             clear = min(clear, abs(gap) - r[s])
-    # 1 - 1e-9: round-off of the two distances must not make the bound exceed the truth
-    sclear[s] = max(skin, clear * (1.0 - 1e-9))
     if nws > 0:
-        sclear[s] = skin
         h = wgrid[3]
         nb = int(wgrid[4])
         i0 = int(math.floor((x[s, 0] - wgrid[0]) / h))
@@ -559,6 +575,8 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
                         if wcell_xyz[e, 0] != a0 or wcell_xyz[e, 1] != a1 or wcell_xyz[e, 2] != a2:
                             continue
                         w = wsph[e]
+                        if _earlier_proxy_near(e, w, wsph, wcell_xyz, i0, i1, i2):
+                            continue  # the element is tested through its first proxy in these cells
                         y0, y1, y2 = to_reference(wall_body[w], x[s, 0], x[s, 1], x[s, 2], body_rot, body_pivot0,
                                                   body_pivot)
                         hit, gap, n0, n1, n2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r[s], skin)
@@ -566,6 +584,15 @@ def _wall_row(s, x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_piv
                             if base + k < lim:
                                 wall_k[base + k] = w
                             k += 1
+                        else:
+                            clear = min(clear, abs(gap) - r[s])
+        # an element whose proxies all lie outside these 27 cells has them at least h from the sphere's centre
+        # (which lies in the middle cell), so its surface at least h - ρ_max - r from the sphere's
+        clear = min(clear, h - wgrid[6] - r[s])
+    # 1 - 1e-9: round-off of the two distances must not make the bound exceed the truth
+    sclear[s] = max(skin, clear * (1.0 - 1e-9))
+    if nws > 0 and wgrid[6] < 0.0:
+        sclear[s] = skin  # fixed-sphere elements: not traced one by one
     return k
 
 
@@ -574,11 +601,12 @@ def wall_scan(x, r, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0
               row_start, wall_k, fill, wplain, wsph, wgrid, wcell_start, wcell_list, wcell_xyz, sclear):
     """Count or write, for each sphere, the wall elements closer than the skin (rows sorted by element).
 
-    The elements ``wplain`` (planes, rectangles, cylinders, triangles) are tested one by one; the
-    fixed-sphere elements ``wsph`` only from the 27 cells of the grid of :func:`wall_sphere_grid`
-    around the sphere (a bed of thousands of wall spheres costs a few tests per particle sphere).
-    Rows with sphere elements are sorted (carry_history looks contacts up by binary search); the
-    plain elements come in increasing order already.
+    The elements ``wplain`` (planes, rectangles, cylinders, large triangles) are tested one by one; the
+    grid's elements ``wsph`` (fixed spheres, small triangles) only from the 27 cells of the grid of
+    :func:`wall_sphere_grid` around the sphere (a bed of thousands of wall spheres or a mesh of thousands
+    of triangles costs a few tests per particle sphere).  Rows with grid elements are sorted
+    (carry_history looks contacts up by binary search); the plain elements come in increasing order
+    already.
     """
     m = x.shape[0]
     nws = wsph.shape[0]

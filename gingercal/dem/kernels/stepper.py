@@ -109,8 +109,8 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
     else:
         grid_setup(sx, rmax, skin, cell_start.shape[0] - 1, grid)
         bin_spheres(sx, grid, cell_of, cell_start, cell_list, cell_xyz)
-    wall_sphere_grid(rmax, skin, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x, wgrid,
-                     wcell_of, wcell_start, wcell_list, wcell_xyz)
+    wall_sphere_grid(rmax, skin, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot, wsph, wsph_x,
+                     wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz)
     if _ONE_PASS:
         _keep_lists(m, row_start, pair_j, ht, hr, old_start, old_j, old_ht, old_hr, wall_start, wall_k, wht, whr,
                     old_wstart, old_wk, old_wht, old_whr, rolling_hist)
