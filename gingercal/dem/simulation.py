@@ -85,8 +85,8 @@ def _bisect_triangles(tris: np.ndarray, edge: float, cap: int) -> list:
         vm = 0.5 * (va + vb)
         todo = np.concatenate([np.stack([va, vm, vc], axis=1), np.stack([vm, vb, vc], axis=1)])
         owner = np.concatenate([owner, owner])
-        if np.bincount(owner, minlength=t).max(initial=0) > cap:  # drop the triangles past the cap
-            over = np.bincount(owner, minlength=t) > cap
+        over = np.bincount(owner, minlength=t) > cap
+        if over.any():  # drop the triangles past the cap (their pieces still to cut alone)
             keep = ~over[owner]
             todo, owner = todo[keep], owner[keep]
             ok &= ~over
@@ -406,13 +406,9 @@ class Simulation:
         # 2 ``reach`` (the largest sphere radius plus the skin), a proxy a piece: its centroid and its largest
         # vertex distance.  A triangle of more than MAX_TRIANGLE_PROXIES pieces (a floor of two triangles)
         # and the other elements are tested one by one (wplain).
-        cents, radii, owner = [], [], []
-        plain = np.ones(wall_type.shape[0], dtype=bool)
-        for w in np.flatnonzero(wall_type == SPHERE):
-            cents.append(wall_geom[w, None, 0:3])
-            radii.append(wall_geom[w, 3:4])
-            owner.append(np.array([w]))
-            plain[w] = False
+        plain = wall_type != SPHERE
+        sph = np.flatnonzero(~plain)
+        cents, radii, owner = [wall_geom[sph, 0:3]], [wall_geom[sph, 3]], [sph]
         tri = np.flatnonzero(wall_type == TRIANGLE)
         if tri.size:
             pieces = _bisect_triangles(wall_geom[tri, :9].reshape(-1, 3, 3), 2.0 * reach, MAX_TRIANGLE_PROXIES)
