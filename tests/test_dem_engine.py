@@ -46,6 +46,33 @@ def run(state, settings, steps, walls=(), mats=None):
     return sim
 
 
+@pytest.mark.parametrize("model", ["cdt", "cdt_liggghts", "epsd"])
+def test_only_the_commercial_rolling_model_resists_a_spin_about_the_contact_normal(model):
+    # a sphere resting on a floor and spinning about the vertical: the tangential force has no moment about
+    # the normal, so only a rolling model's own torque can slow the spin.  cdt (-mu_r F_n R w_hat on the
+    # body) does, at the rate mu_r m g R / (2/5 m R^2); LIGGGHTS' cdt removes the normal (twisting) part of
+    # its torque (rolling_model_cdt.h) and epsd uses the rolling part of the relative rotation only
+    r, w0, mur, g = 0.005, 20.0, 0.2, 9.81
+    # placed at its resting Hertz overlap, m g = 4/3 E* sqrt(r) delta^(3/2), so F_n^e = m g from the start
+    es = 1.0 / ((1 - SOFT.poisson_ratio ** 2) / SOFT.youngs_modulus
+                + (1 - STEEL.poisson_ratio ** 2) / STEEL.youngs_modulus)
+    m = 4.0 / 3.0 * math.pi * r ** 3 * SOFT.density
+    delta = (m * g / (4.0 / 3.0 * es * math.sqrt(r))) ** (2.0 / 3.0)
+    st = spheres([[0.0, 0.0, r - delta]], r, SOFT.density, omega=np.array([[0.0, 0.0, w0]]))
+    sim = Simulation(st, table(mur=mur), [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))],
+                     EngineSettings(gravity=(0.0, 0.0, -g), rolling_model=model))
+    sim.run(int(round(0.01 / sim.dt)))  # cdt takes ~0.02 s to stop the spin
+    assert sim.contact_count() == 0 and int(sim.a["wall_start"][-1]) == 1  # resting on the floor only
+    w = sim.omega_world()[0]
+    if model == "cdt":
+        # lever arm r - delta/2 (contact point to centre)
+        expect = w0 - mur * m * g * (r - delta / 2) / (0.4 * m * r * r) * sim.time
+        assert w[2] == pytest.approx(expect, rel=1e-3)
+    else:
+        assert w[2] == pytest.approx(w0, rel=1e-12)
+    assert abs(w[0]) + abs(w[1]) < 1e-9 * w0
+
+
 @pytest.mark.parametrize("model,mur", [("cdt", 0.0), ("cdt_liggghts", 0.2), ("epsd", 0.2)])
 def test_momentum_is_conserved_in_a_colliding_cluster(model, mur):
     # cdt with rolling friction applies each body's own torque (not action-reaction): it does not conserve L

@@ -424,6 +424,11 @@ def test_rolling_models_direct_formulas():
     # cdt_liggghts: relative ω, reduced radius, opposite torques
     t = contact_law.rolling_torque(1, 0.2, 5.0, *n, *wi, *wj, 0.01, 0.02, 0.004, 1e3, 1e-6, 0.3, 1e-5, *hr)
     assert t[:6] == pytest.approx((0, -0.2 * 5 * 0.004, 0, 0, 0.2 * 5 * 0.004, 0))
+    # ... and no twisting torque: ω̂_rel of the whole relative rotation, its normal part removed
+    # (LIGGGHTS' rolling_model_cdt.h); ω_rel = (0, 4, 3) here, so the rolling torque is 4/5 of μ_r F R_r
+    t = contact_law.rolling_torque(1, 0.2, 5.0, *n, 0.0, 3.0, 2.0, 0.0, -1.0, -1.0, 0.01, 0.02, 0.004, 1e3, 1e-6,
+                                   0.3, 1e-5, *hr)
+    assert t[:6] == pytest.approx((0, -0.8 * 0.2 * 5 * 0.004, 0, 0, 0.8 * 0.2 * 5 * 0.004, 0), abs=1e-15)
     # epsd: one elastic increment below the cap, with its damping
     kn, Rr, mur, Ir, dt = 1e3, 0.004, 0.2, 1e-6, 1e-7
     t = contact_law.rolling_torque(2, mur, 5.0, *n, *wi, *wj, 0.01, 0.02, Rr, kn, Ir, 0.3, dt, *hr)

@@ -12,7 +12,7 @@ Exactly the law of docs/contact-law.md (the commercial code's defaults):
   friction (κ = μ_across / μ_along about each clump's long axis), and a restitution that depends
   on the impact speed (β of e_eff, :func:`effective_beta`).
 * Rolling: ``cdt`` (own ω of each body, lever arm to its centre of mass), ``cdt_liggghts``
-  (relative ω, R_r = R_i R_j / (R_i + R_j)), ``epsd`` (Ai, Chen, Rotter & Ooi, Powder Technol.
+  (relative ω, R_r = R_i R_j / (R_i + R_j), the torque's twisting part removed), ``epsd`` (Ai, Chen, Rotter & Ooi, Powder Technol.
   206 (2011) 269, model C: k_r = 2.25 S_n μ_r² R_r², |M^k| <= μ_r R_r F_n^e, damping
   η_r 2 sqrt(I_r k_r) off when fully mobilised).
 """
@@ -291,8 +291,14 @@ def rolling_torque(model, mu_r, fne, nx, ny, nz, wix, wiy, wiz, wjx, wjy, wjz, a
         w = math.sqrt(rx * rx + ry * ry + rz * rz)
         if w == 0.0:
             return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, m0, m1, m2
+        # LIGGGHTS' rolling_model_cdt.h: ω̂_rel of the whole relative rotation, then the normal (twisting)
+        # part of the torque removed, so the variant resists rolling only
         s = -mu_r * fne * Rr / w
-        return s * rx, s * ry, s * rz, -s * rx, -s * ry, -s * rz, m0, m1, m2
+        rn = s * (rx * nx + ry * ny + rz * nz)
+        t0 = s * rx - rn * nx
+        t1 = s * ry - rn * ny
+        t2 = s * rz - rn * nz
+        return t0, t1, t2, -t0, -t1, -t2, m0, m1, m2
     # epsd: rolling (not twisting) part of the relative rotation
     rn = rx * nx + ry * ny + rz * nz
     rx -= rn * nx
