@@ -30,7 +30,8 @@ STEPS_PER_CONTACT = 100
 ROLLING_CONVENTIONS = {
     "cdt": "commercial constant directional torque: tau_i = -mu_r F_n R_i w_i/|w_i|, each body's own angular "
            "velocity, R_i = contact point to centre of mass",
-    "cdt_liggghts": "LIGGGHTS cdt: relative angular velocity, R_r = R_i R_j / (R_i + R_j) (R_i at a wall)",
+    "cdt_liggghts": "LIGGGHTS cdt: relative angular velocity, R_r = R_i R_j / (R_i + R_j) (R_i at a wall), no twisting "
+                    "torque",
     "epsd": "Ai et al. (2011) elastic-plastic spring-dashpot, torque capped at mu_r R_r F_n",
 }
 
