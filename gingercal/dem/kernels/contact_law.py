@@ -12,9 +12,9 @@ Exactly the law of docs/contact-law.md (the commercial code's defaults):
   friction (κ = μ_across / μ_along about each clump's long axis), and a restitution that depends
   on the impact speed (β of e_eff, :func:`effective_beta`).
 * Rolling: ``cdt`` (own ω of each body, lever arm to its centre of mass), ``cdt_liggghts``
-  (relative ω, R_r = R_i R_j / (R_i + R_j), the torque's twisting part removed), ``epsd`` (Ai, Chen, Rotter & Ooi, Powder Technol.
-  206 (2011) 269, model C: k_r = 2.25 S_n μ_r² R_r², |M^k| <= μ_r R_r F_n^e, damping
-  η_r 2 sqrt(I_r k_r) off when fully mobilised).
+  (relative ω, R_r = R_i R_j / (R_i + R_j), the torque's twisting part removed), ``epsd``
+  (Ai, Chen, Rotter & Ooi, Powder Technol. 206 (2011) 269, model C: k_r = 2.25 S_n μ_r² R_r²,
+  |M^k| <= μ_r R_r F_n^e, damping η_r 2 sqrt(I_r k_r) off when fully mobilised).
 """
 
 from __future__ import annotations
