@@ -19,6 +19,13 @@ LIGGGHTS the script says so and prints the figures the peers gave on this machin
 
 Run:  .venv/bin/python benchmarks/peers.py [--scenes s1 s2 s3] [--n 2000 8000] [--seeds 1] [--repeats 3]
       [--no-peer] [--peer-np 1 2] [--parallel auto|on|off] [--no-yade] [--yade-threads 2] [--yade-max-n 2000]
+      [--s2-skin 0.004] [--s3-skin 0.004] [--peer-s3-skin SKIN]
+
+Verlet skins: both engines run at the same skin, 4 mm on both scenes (the skin does not change the physics, only
+how often the neighbour lists are rebuilt and how many non-touching pairs they hold). That is the S2 deck's; the
+S3 deck has 2 mm. On S3 gingercal runs ~8 % faster at 4 mm than at 2 mm, and LIGGGHTS -np 2, the configuration
+the bar takes, about as fast (serial ~20 % slower; docs/engine.md, session 20). ``--s3-skin 0.002`` runs both at
+the deck's skin; ``--peer-s3-skin`` sets LIGGGHTS' alone.
 """
 
 from __future__ import annotations
@@ -100,8 +107,9 @@ def s1(rolling: str) -> dict:
 # -- S2 -----------------------------------------------------------------------------------------
 
 
-def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0, parallel: bool | None = None) -> dict:
-    """The cylinder-lift repose scene from the shared initial packing; returns timings and the final pile."""
+def s2_simulation(n: int, seed: int, rolling: str, workdir: Path, parallel: bool | None = None,
+                  skin: float = 0.004) -> tuple[Simulation, dict, float]:
+    """The S2 set-up on the shared initial packing of ``seed``: the simulation, the packing's metadata, set-up time."""
     init = workdir / f"init_{n}_{seed}"
     subprocess.run([sys.executable, str(PEERS / "common" / "gen_init.py"), str(n), str(init), "--seed", str(seed)],
                    check=True, capture_output=True)
@@ -110,28 +118,50 @@ def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0, paral
     st = spheres(xyzr[:, :3], xyzr[:, 3], P.RHO_P)
     height = max(P.CYL_H, float(xyzr[:, 2].max() + 2 * P.R))  # the fill extension of tall columns, as one wall
     cyl = Cylinder((0.0, 0.0, height / 2), (0.0, 0.0, 1.0), P.CYL_D / 2, height)
-    settings = EngineSettings(rolling_model=rolling, time_step=P.dt_s2(), skin=0.004, max_impact_speed=1.0,
+    settings = EngineSettings(rolling_model=rolling, time_step=P.dt_s2(), skin=skin, max_impact_speed=1.0,
                               parallel=parallel)
     t0 = time.perf_counter()
     sim = Simulation(st, materials(), [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0)), cyl], settings)
-    setup = time.perf_counter() - t0
+    return sim, meta, time.perf_counter() - t0
+
+
+def run_chunks(sim: Simulation, steps: int, chunk: int | None):
+    """Run ``steps`` steps in calls of at most ``chunk`` (None: one call), yielding after each."""
+    while steps > 0:
+        k = steps if chunk is None else min(chunk, steps)
+        sim.run(k)
+        steps -= k
+        yield k
+
+
+def s2_schedule(sim: Simulation, meta: dict, total: float = 4.0, chunk: int | None = None):
+    """S2 after its first step: settle, lift the cylinder at 1 m/s, stop it, settle to ``total`` s; yields the
+    number of steps of each call of ``sim.run`` (at most ``chunk``), so runs can be interleaved."""
     t_settle = min(max(1.0, 2.5 * math.sqrt(2 * meta["column_height_m"] / P.G_ACC)), total)
     n_total = int(math.ceil(total / sim.dt))
     n1 = int(math.ceil(t_settle / sim.dt))
-    t0 = time.perf_counter()
-    sim.run(1)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sim.run(n1 - 1)
+    yield from run_chunks(sim, n1 - 1, chunk)
     zmax = float((sim.a["sx"][:, 2] + sim.a["sr"]).max())
     sim.set_wall_motion(1, velocity=(0.0, 0.0, P.LIFT_V))
     # lift until the bottom edge is 30 mm above the highest particle top
     n2 = int(math.ceil((zmax + 0.01 + 0.03) / P.LIFT_V / sim.dt))
-    sim.run(n2)
+    yield from run_chunks(sim, n2, chunk)
     # the cylinder is now clear of the pile; stop it (LIGGGHTS unfixes it): a moving wall would keep
     # triggering neighbour-list rebuilds
     sim.set_wall_motion(1, velocity=(0.0, 0.0, 0.0))
-    sim.run(max(0, n_total - n1 - n2))
+    yield from run_chunks(sim, max(0, n_total - n1 - n2), chunk)
+
+
+def s2(n: int, seed: int, rolling: str, workdir: Path, total: float = 4.0, parallel: bool | None = None,
+       skin: float = 0.004) -> dict:
+    """The cylinder-lift repose scene from the shared initial packing; returns timings and the final pile."""
+    sim, meta, setup = s2_simulation(n, seed, rolling, workdir, parallel, skin)
+    t0 = time.perf_counter()
+    sim.run(1)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in s2_schedule(sim, meta, total):
+        pass
     stepping = time.perf_counter() - t0
     steps = sim.step - 1
     return {"n": n, "seed": seed, "steps": sim.step, "setup_s": setup, "first_call_s": first, "stepping_s": stepping,
@@ -173,7 +203,9 @@ def clump10() -> ClumpTemplate:
     return ClumpTemplate((c - com) @ vec, r, m, w)
 
 
-def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867, parallel: bool | None = None) -> dict:
+def s3_simulation(rolling: str, n: int = 500, seed: int = 32452867, parallel: bool | None = None,
+                  skin: float = 0.004) -> Simulation:
+    """The S3 set-up: ``n`` clumps of the shared template at seeded random places and orientations."""
     tpl = clump10()
     ext = float(np.max(np.linalg.norm(tpl.centres, axis=1) + tpl.radii))
     rng = np.random.default_rng(seed)
@@ -187,10 +219,15 @@ def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867, par
     quat = rng.normal(size=(n, 4))
     quat /= np.linalg.norm(quat, axis=1)[:, None]
     st = assemble([tpl], np.zeros(n, dtype=int), np.array(pos), quat)
-    settings = EngineSettings(rolling_model=rolling, time_step=P.DT_FRACTION * P.rayleigh_dt(0.005), skin=0.002,
+    settings = EngineSettings(rolling_model=rolling, time_step=P.DT_FRACTION * P.rayleigh_dt(0.005), skin=skin,
                               max_impact_speed=4.0, parallel=parallel)
     walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0)), Cylinder((0.0, 0.0, 0.45), (0.0, 0.0, 1.0), P.CYL_D / 2, 0.9)]
-    sim = Simulation(st, materials(), walls, settings)
+    return Simulation(st, materials(), walls, settings)
+
+
+def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867, parallel: bool | None = None,
+       skin: float = 0.004) -> dict:
+    sim = s3_simulation(rolling, n, seed, parallel, skin)
     sim.run(1)
     t0 = time.perf_counter()
     nsteps = int(math.ceil(total / sim.dt))
@@ -198,6 +235,14 @@ def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867, par
     stepping = time.perf_counter() - t0
     return {"spheres": int(sim.a["sr"].shape[0]), "steps": nsteps, "stepping_s": stepping,
             "per_sphere_step_s": stepping / (nsteps * sim.a["sr"].shape[0])}
+
+
+def deck_skin(deck: str) -> float:
+    """The Verlet skin (m) of a LIGGGHTS deck of shared/peers/liggghts: its ``neighbor SKIN bin`` line."""
+    import re
+
+    m = re.search(r"^neighbor\s+(\S+)\s+bin", (PEERS / "liggghts" / deck).read_text(), flags=re.M)
+    return float(m.group(1)) if m else float("nan")
 
 
 def liggghts_available() -> bool:
@@ -264,8 +309,20 @@ class Liggghts(PeerDecks):
         return {"n": n, "ranks": ranks, "steps": steps, "loop_s": loop_s, "per_sphere_step_s": loop_s / (n * steps),
                 "final_dump": run / "final.dump"}
 
-    def s3(self, ranks: int, total: float) -> dict:
-        """One S3 run; the timed run is the last loop (after the one-step insertion run), per sphere."""
+    def s3(self, ranks: int, total: float, skin: float | None = None) -> dict:
+        """One S3 run; the timed run is the last loop (after the one-step insertion run), per sphere.
+
+        ``skin``: the Verlet skin (m) written into the copied deck's ``neighbor`` line; None: the deck's own.
+        """
+        import re
+
+        deck = self.root / "liggghts" / "s3_clumps.in"
+        text = (PEERS / "liggghts" / "s3_clumps.in").read_text()
+        if skin is not None:
+            text, k = re.subn(r"^neighbor\s+\S+\s+bin", f"neighbor {skin:g} bin", text, flags=re.M)
+            if k != 1:
+                raise RuntimeError(f"{deck}: no single 'neighbor SKIN bin' line to set the skin in")
+        deck.write_text(text)
         # run_s3.sh takes the cylinder mesh from runs/init_2000
         run = self._run(2000, f"h_s3_np{ranks}", "liggghts/run_s3.sh", [ranks, total])
         loop_s, steps, nsph = self._loops(run)[-1]
@@ -333,6 +390,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="do not run LIGGGHTS even when it is installed")
     ap.add_argument("--peer-np", type=int, nargs="+", default=[1, 2], help="LIGGGHTS rank counts (mpirun above 1)")
     ap.add_argument("--s3-total", type=float, default=0.5, help="S3 simulated time, s")
+    ap.add_argument("--s2-skin", type=float, default=0.004, help="gingercal's Verlet skin on S2, m (the deck's 4 mm)")
+    ap.add_argument("--s3-skin", type=float, default=0.004,
+                    help="the Verlet skin on S3, m, for gingercal and (unless --peer-s3-skin) LIGGGHTS: default 4 mm, "
+                         "gingercal's fastest; the LIGGGHTS deck has 2 mm (docs/engine.md, session 20)")
+    ap.add_argument("--peer-s3-skin", type=float, default=None,
+                    help="LIGGGHTS' skin on S3, m, written into its copied deck (default: --s3-skin)")
     ap.add_argument("--parallel", choices=["auto", "on", "off"], default="auto",
                     help="gingercal's kernels: by size (auto: parallel from 1000 spheres), always or never parallel")
     ap.add_argument("--no-yade", action="store_true", help="do not run Yade even when it is installed")
@@ -361,7 +424,12 @@ def main(argv=None) -> int:
               "serial 3.4e-7 s/sphere-step; N=8000 -np 2 2.8e-7; S3 Yade -j2 5.7e-7 (shared/spec/peers.md).")
     import numba
 
-    res: dict = {"rolling_model": args.rolling, "parallel": args.parallel, "numba_threads": numba.get_num_threads()}
+    res: dict = {"rolling_model": args.rolling, "parallel": args.parallel, "numba_threads": numba.get_num_threads(),
+                 "skin_m": {"s2": args.s2_skin, "s3": args.s3_skin, "liggghts_s2": deck_skin("s2_repose.in"),
+                            "liggghts_s3": args.peer_s3_skin if args.peer_s3_skin is not None else args.s3_skin}}
+    print(f"Verlet skins: gingercal S2 {args.s2_skin * 1e3:g} mm, S3 {args.s3_skin * 1e3:g} mm; LIGGGHTS S2 "
+          f"{res['skin_m']['liggghts_s2'] * 1e3:g} mm (its deck), S3 {res['skin_m']['liggghts_s3'] * 1e3:g} mm (its "
+          f"deck: {deck_skin('s3_clumps.in') * 1e3:g} mm)")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         lg = Liggghts(work) if peer else None
@@ -380,7 +448,7 @@ def main(argv=None) -> int:
                 yade_times: dict[int, list[float]] = {nt: [] for nt in yade_threads} if n <= args.yade_max_n else {}
                 for k in range(max(args.repeats, args.seeds) if n == args.n[0] else args.repeats):
                     seed = 12345 + (k if k < args.seeds else 0)
-                    r = s2(n, seed, args.rolling, work, args.total, par)
+                    r = s2(n, seed, args.rolling, work, args.total, par, args.s2_skin)
                     times.append(r["per_sphere_step_s"])
                     if k < args.seeds and n <= 2000:
                         angles.append(repose_angle(r["final"], work))
@@ -431,10 +499,10 @@ def main(argv=None) -> int:
             peer_times = {nr: [] for nr in ranks}
             yade_times = {nt: [] for nt in yade_threads}
             for _ in range(args.repeats):
-                times.append(s3(args.rolling, args.s3_total, parallel=par)["per_sphere_step_s"])
+                times.append(s3(args.rolling, args.s3_total, parallel=par, skin=args.s3_skin)["per_sphere_step_s"])
                 print(f"S3 gingercal: {times[-1]:.3e} s/sphere-step", flush=True)
                 for nr in ranks:
-                    p = lg.s3(nr, args.s3_total)
+                    p = lg.s3(nr, args.s3_total, res["skin_m"]["liggghts_s3"])
                     peer_times[nr].append(p["per_sphere_step_s"])
                     print(f"S3 LIGGGHTS {'serial' if nr == 1 else f'-np {nr}'}: {p['per_sphere_step_s']:.3e} "
                           f"s/sphere-step ({p['spheres']} spheres, {p['steps']} steps)", flush=True)
