@@ -237,6 +237,17 @@ def s3(rolling: str, total: float = 0.5, n: int = 500, seed: int = 32452867, par
             "per_sphere_step_s": stepping / (nsteps * sim.a["sr"].shape[0])}
 
 
+def provenance_record(command: str, args: argparse.Namespace) -> dict:
+    """The provenance block of a benchmark's JSON: gingercal's version, the shared scene files it read (hashed),
+    the options."""
+    from gingercal.io.provenance import provenance
+
+    files = {f"peers/{f}": PEERS / f for f in ("common/params.py", "common/gen_init.py", "common/clump10.txt",
+                                                "liggghts/s2_repose.in", "liggghts/s3_clumps.in")
+             if (PEERS / f).exists()}
+    return provenance(command, files, {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
+
+
 def deck_skin(deck: str) -> float:
     """The Verlet skin (m) of a LIGGGHTS deck of shared/peers/liggghts: its ``neighbor SKIN bin`` line."""
     import re
@@ -403,6 +414,8 @@ def main(argv=None) -> int:
     ap.add_argument("--yade-max-n", type=int, default=2000,
                     help="run Yade on S2 up to this N (its bar is on N = 2000; one 4 s run there takes ~75 s)")
     args = ap.parse_args(argv)
+    if min(args.s2_skin, args.s3_skin, 1.0 if args.peer_s3_skin is None else args.peer_s3_skin) <= 0:
+        ap.error("the skins (--s2-skin, --s3-skin, --peer-s3-skin) must be positive, in metres")
     yade = yade_available() and not args.no_yade
     print(f"Yade found ({shutil.which('yade')}): its decks run alternated too, -j {args.yade_threads}" if yade else
           "Yade runs skipped (--no-yade)" if args.no_yade else
@@ -521,6 +534,7 @@ def main(argv=None) -> int:
                 res["s3"]["yade"] = _bar_line("S3", times, yade_times, 0.1, "Yade")
                 res["s3"]["yade_runs"] = {str(k): v for k, v in yade_times.items()}
     if args.json:
+        res["provenance"] = provenance_record("benchmarks/peers.py", args)
         args.json.write_text(json.dumps(res, indent=2, default=float))
     return 0
 

@@ -76,7 +76,9 @@ def main(argv=None) -> int:
               f"{sum(ch) / base:.3f} x the first skin's time (per-chunk median {ratio_chunks:.3f})", flush=True)
     if args.json:
         args.json.write_text(json.dumps({"scene": args.scene, "rolling_model": args.rolling, "chunk": args.chunk,
-                                         "rows": rows}, indent=2))
+                                         "rows": rows,
+                                         "provenance": peers.provenance_record("benchmarks/skin.py", args)},
+                                        indent=2))
     return 0
 
 
