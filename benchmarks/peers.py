@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import shutil
 import statistics
 import subprocess
@@ -248,11 +249,13 @@ def provenance_record(command: str, args: argparse.Namespace) -> dict:
     return provenance(command, files, {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
 
 
+#: a LIGGGHTS deck's ``neighbor SKIN bin`` line, SKIN in group 1
+NEIGHBOR_LINE = re.compile(r"^neighbor\s+(\S+)\s+bin", flags=re.M)
+
+
 def deck_skin(deck: str) -> float:
     """The Verlet skin (m) of a LIGGGHTS deck of shared/peers/liggghts: its ``neighbor SKIN bin`` line."""
-    import re
-
-    m = re.search(r"^neighbor\s+(\S+)\s+bin", (PEERS / "liggghts" / deck).read_text(), flags=re.M)
+    m = NEIGHBOR_LINE.search((PEERS / "liggghts" / deck).read_text())
     return float(m.group(1)) if m else float("nan")
 
 
@@ -303,8 +306,6 @@ class Liggghts(PeerDecks):
 
     @staticmethod
     def _loops(run: Path) -> list[tuple[float, int, int]]:
-        import re
-
         txt = (run / "screen.txt").read_text(errors="replace")
         if "ERROR" in txt:
             raise RuntimeError(f"LIGGGHTS failed in {run}: " + re.search(r"ERROR.*", txt).group(0))
@@ -325,12 +326,10 @@ class Liggghts(PeerDecks):
 
         ``skin``: the Verlet skin (m) written into the copied deck's ``neighbor`` line; None: the deck's own.
         """
-        import re
-
         deck = self.root / "liggghts" / "s3_clumps.in"
         text = (PEERS / "liggghts" / "s3_clumps.in").read_text()
         if skin is not None:
-            text, k = re.subn(r"^neighbor\s+\S+\s+bin", f"neighbor {skin:g} bin", text, flags=re.M)
+            text, k = NEIGHBOR_LINE.subn(f"neighbor {skin:g} bin", text)
             if k != 1:
                 raise RuntimeError(f"{deck}: no single 'neighbor SKIN bin' line to set the skin in")
         deck.write_text(text)
