@@ -413,7 +413,9 @@ def main(argv=None) -> int:
     ap.add_argument("--yade-max-n", type=int, default=2000,
                     help="run Yade on S2 up to this N (its bar is on N = 2000; one 4 s run there takes ~75 s)")
     args = ap.parse_args(argv)
-    if min(args.s2_skin, args.s3_skin, 1.0 if args.peer_s3_skin is None else args.peer_s3_skin) <= 0:
+    if args.peer_s3_skin is None:
+        args.peer_s3_skin = args.s3_skin
+    if min(args.s2_skin, args.s3_skin, args.peer_s3_skin) <= 0:
         ap.error("the skins (--s2-skin, --s3-skin, --peer-s3-skin) must be positive, in metres")
     yade = yade_available() and not args.no_yade
     print(f"Yade found ({shutil.which('yade')}): its decks run alternated too, -j {args.yade_threads}" if yade else
@@ -438,9 +440,9 @@ def main(argv=None) -> int:
 
     res: dict = {"rolling_model": args.rolling, "parallel": args.parallel, "numba_threads": numba.get_num_threads(),
                  "skin_m": {"s2": args.s2_skin, "s3": args.s3_skin, "liggghts_s2": deck_skin("s2_repose.in"),
-                            "liggghts_s3": args.peer_s3_skin if args.peer_s3_skin is not None else args.s3_skin}}
+                            "liggghts_s3": args.peer_s3_skin}}
     print(f"Verlet skins: gingercal S2 {args.s2_skin * 1e3:g} mm, S3 {args.s3_skin * 1e3:g} mm; LIGGGHTS S2 "
-          f"{res['skin_m']['liggghts_s2'] * 1e3:g} mm (its deck), S3 {res['skin_m']['liggghts_s3'] * 1e3:g} mm (its "
+          f"{res['skin_m']['liggghts_s2'] * 1e3:g} mm (its deck), S3 {args.peer_s3_skin * 1e3:g} mm (its "
           f"deck: {deck_skin('s3_clumps.in') * 1e3:g} mm)")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -514,7 +516,7 @@ def main(argv=None) -> int:
                 times.append(s3(args.rolling, args.s3_total, parallel=par, skin=args.s3_skin)["per_sphere_step_s"])
                 print(f"S3 gingercal: {times[-1]:.3e} s/sphere-step", flush=True)
                 for nr in ranks:
-                    p = lg.s3(nr, args.s3_total, res["skin_m"]["liggghts_s3"])
+                    p = lg.s3(nr, args.s3_total, args.peer_s3_skin)
                     peer_times[nr].append(p["per_sphere_step_s"])
                     print(f"S3 LIGGGHTS {'serial' if nr == 1 else f'-np {nr}'}: {p['per_sphere_step_s']:.3e} "
                           f"s/sphere-step ({p['spheres']} spheres, {p['steps']} steps)", flush=True)

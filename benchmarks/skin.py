@@ -4,7 +4,9 @@ The skin does not change the physics: it decides how often the neighbour lists a
 that do not touch they hold. This script sets up one simulation a skin and steps them in alternated chunks
 (S2: the whole schedule of settling, lift and settling to 4 s; S3: 0.5 s), so the machine's slow and fast spells
 fall on every skin alike, and prints each skin's time per sphere-step, its rebuilds and its time against the
-first skin (whole run and the median of the per-chunk ratios). Repeat a skin in the list for an A/A control.
+first skin (whole run, and the median of the ratios of chunks paired by their order: on S2 the lift phase's
+length depends on each pile's height, so pairs can be a chunk apart after it; quote the whole-run ratio). Repeat
+a skin in the list for an A/A control.
 The runs part after a while by round-off (the lists' order changes the order of sums), as any renumbering does.
 
 Run:  .venv/bin/python benchmarks/skin.py [--scene s3] [--skins 0.002 0.004 0.002] [--chunk 300] [--n 2000]
