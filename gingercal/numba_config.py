@@ -47,3 +47,54 @@ if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY
     from numba.core import config as _config
 
     _config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+# -- vectorised kernels --------------------------------------------------------------------------------
+# LLVM's loop vectoriser turns a kernel's loop into SIMD code (AVX-512 / AVX2 where the CPU has them)
+# only when it can prove that the loop's stores do not feed its loads.  Three things stand in its way in
+# Numba code, and the kernels written to vectorise (integrate.kick_drift_place_spheres) avoid them:
+# 1. a signed index from an arbitrary start may be negative, and Numba's negative-index wraparound makes
+#    the address a select: those kernels index with uint64 (no wraparound) into flat views of the arrays;
+# 2. a 2-D array's row stride is a run-time value, so a[i, 1] may be a[i + 1, 0]: they use flat views,
+#    where the stride is a literal;
+# 3. arguments may alias: parallel regions are compiled with their arrays marked ``noalias`` (Numba's
+#    parfor lowering does it), and :func:`noalias` marks a serial kernel's arguments the same way.
+# The flat index arithmetic (3 c + k in uint64) makes LLVM check at run time that no index wraps around:
+# one check per array, more than LLVM's default budget of 16, hence the raised threshold (set once per
+# process, before any kernel compiles; it changes which loops may be vectorised, never what they compute).
+_VECTORISE_OPTION = "-vectorize-scev-check-threshold=1024"
+
+
+def _set_llvm_options() -> None:
+    import llvmlite.binding as llvm
+
+    # the option exists in every LLVM that Numba >= 0.59 ships (14 and later); an unknown option would end
+    # the process, so an older or unexpected LLVM is left alone (the kernels then run scalar, as before)
+    if llvm.llvm_version_info[0] >= 14:
+        llvm.set_option("gingercal", _VECTORISE_OPTION)
+
+
+_set_llvm_options()
+
+
+def noalias(dispatcher):
+    """Compile ``dispatcher`` (a serial ``njit`` kernel) with its array arguments marked ``noalias``.
+
+    The promise (C's ``restrict``): no two array arguments of one call share memory.  Every caller of
+    such a kernel passes distinct arrays.  It lets LLVM vectorise loops that load from one array and
+    store to another without run-time overlap checks (which it cannot build for gathered loads).
+    Numba has no public option for it; this sets the flag its own parfor lowering sets, through the
+    dispatcher's compiler, and leaves the kernel as it was (scalar, still correct) where that hook is
+    missing.  The cache does not key on the flag: each kernel so marked is always compiled with it.
+    """
+    compiler = getattr(dispatcher, "_compiler", None)
+    base = getattr(compiler, "_customize_flags", None)
+    if base is None:
+        return dispatcher
+
+    def customize(flags):
+        flags = base(flags)
+        flags.noalias = True
+        return flags
+
+    compiler._customize_flags = customize
+    return dispatcher

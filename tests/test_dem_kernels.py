@@ -490,6 +490,64 @@ def test_isotropic_rotation_is_the_exact_rotation_on_both_sides_of_the_series(ha
     assert abs(qq @ qq - 1.0) <= 1e-14 + 4e-16
 
 
+def _sphere_states(rng, n, fast):
+    # n clumps of one sphere at the centre of mass (csph), isotropic; ``fast`` of them turn by more than
+    # 2 SMALL_ANGLE in the step (the general code's cos / sin), the rest by ~1e-3 rad as in a settling pile
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    inertia = np.repeat(rng.uniform(1e-6, 3e-6, n)[:, None], 3, axis=1)
+    dt = 1e-4
+    omega = rng.normal(size=(n, 3)) * 10.0
+    omega[rng.choice(n, fast, replace=False)] *= 1000.0
+    omega[3] = 0.0  # one at rest (1/|ω| = 0)
+    st = {"cpos": rng.normal(size=(n, 3)), "cquat": q, "cvel": rng.normal(size=(n, 3)), "cL": omega * inertia,
+          "cmass": rng.uniform(1e-3, 5e-3, n), "cinertia": inertia, "cforce": rng.normal(size=(n, 3)) * 1e-2,
+          "ctorque": rng.normal(size=(n, 3)) * 1e-5, "cw": np.zeros((n, 3)), "cwn": np.zeros(n),
+          "csph": np.ones(n, dtype=np.int8), "clump_start": np.arange(n + 1, dtype=np.int64),
+          "soffset": np.zeros((n, 3)), "sx": np.zeros((n, 3)), "cdisp": np.zeros(n), "cbox": np.zeros((n, 6))}
+    st["ctorque"][3] = 0.0
+    st["cL"][3] = 0.0
+    st["sx_build"] = st["cpos"] + rng.normal(size=(n, 3)) * 1e-4
+    return st, dt
+
+
+_KDP = ("cpos", "cquat", "cvel", "cL", "cmass", "cinertia", "cforce", "ctorque", "dt", "cw", "cwn", "csph",
+        "clump_start", "soffset", "sx", "sx_build", "cdisp", "cbox")
+
+
+@pytest.mark.parametrize("fast", [0, 7])
+def test_the_vectorised_sphere_integrator_is_bit_identical_to_the_general_one(fast):
+    from gingercal.dem.kernels import integrate, stepper
+
+    kernels = {"parallel": integrate.kick_drift_place_spheres,
+               "serial": stepper.run_steps_serial.py_func.__globals__["kick_drift_place_spheres"]}
+    st, dt = _sphere_states(np.random.default_rng(11 + fast), 203, fast)  # not a multiple of the blocks
+    assert integrate.all_plain_spheres(st["csph"], st["cinertia"])
+    ref = {k: v.copy() for k, v in st.items()}
+    integrate.kick_drift_place(*[dt if k == "dt" else ref[k] for k in _KDP])
+    for name, kernel in kernels.items():
+        got = {k: v.copy() for k, v in st.items()}
+        kernel(*[dt if k == "dt" else got[k] for k in _KDP])
+        for k in st:
+            assert np.array_equal(got[k], ref[k]), (name, k)
+    # the fast clumps did go through the general code (their angle is past the series)
+    half = 0.5 * dt * np.linalg.norm(st["cL"] / st["cinertia"], axis=1)
+    assert (half >= rotation.SMALL_ANGLE).sum() == fast
+
+
+def test_only_single_isotropic_spheres_take_the_vectorised_integrator():
+    from gingercal.dem.kernels import integrate
+
+    st, _ = _sphere_states(np.random.default_rng(2), 10, 0)
+    assert integrate.all_plain_spheres(st["csph"], st["cinertia"])
+    csph = st["csph"].copy()
+    csph[4] = 0  # a clump of several spheres, or a sphere off its clump's centre
+    assert not integrate.all_plain_spheres(csph, st["cinertia"])
+    inertia = st["cinertia"].copy()
+    inertia[6, 2] *= 1.5  # an anisotropic body
+    assert not integrate.all_plain_spheres(st["csph"], inertia)
+
+
 def test_cos_sin_series_gives_cos_and_sin_to_round_off():
     for x in (0.0, 1e-9, -3e-4, 1.4e-3, -0.0099, 0.00999999, 0.01, -0.5, 2.0):
         c, s = rotation.cos_sin(x)

@@ -11,9 +11,18 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+import numpy as np
+from numba import njit, prange, uint64
 
-from gingercal.dem.kernels.rotation import free_rotation, quat_rotate, quat_rotate_inv
+from gingercal.dem.kernels.rotation import (
+    SMALL_ANGLE,
+    free_rotation,
+    isotropic_turn,
+    quat_rotate,
+    quat_rotate_inv,
+    renormalised,
+    series_cos_sinc,
+)
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
 
@@ -72,6 +81,33 @@ def _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_sta
     cbox[c, 5] = hi2
 
 
+@njit(**NJIT, inline="always")
+def _kick_drift_place_clump(c, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn, csph,
+                            clump_start, soffset, sx, sx_build, cdisp, cbox):
+    # one clump of kick_drift_place (inlined: no call, no reference counts)
+    im = h / cmass[c]
+    for k in range(3):
+        cvel[c, k] += im * cforce[c, k]
+        cpos[c, k] += dt * cvel[c, k]
+    q0 = cquat[c, 0]
+    q1 = cquat[c, 1]
+    q2 = cquat[c, 2]
+    q3 = cquat[c, 3]
+    tb0, tb1, tb2 = quat_rotate_inv(q0, q1, q2, q3, ctorque[c, 0], ctorque[c, 1], ctorque[c, 2])
+    q0, q1, q2, q3, L0, L1, L2 = free_rotation(q0, q1, q2, q3, cL[c, 0] + h * tb0, cL[c, 1] + h * tb1,
+                                               cL[c, 2] + h * tb2, cinertia[c, 0], cinertia[c, 1],
+                                               cinertia[c, 2], dt)
+    cquat[c, 0] = q0
+    cquat[c, 1] = q1
+    cquat[c, 2] = q2
+    cquat[c, 3] = q3
+    cL[c, 0] = L0
+    cL[c, 1] = L1
+    cL[c, 2] = L2
+    _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp,
+                 cbox)
+
+
 @njit(**NJIT_PARALLEL)
 def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start, soffset,
                      sx, sx_build, cdisp, cbox):
@@ -80,27 +116,153 @@ def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt
     n = cpos.shape[0]
     h = 0.5 * dt
     for c in prange(n):
-        im = h / cmass[c]
-        for k in range(3):
-            cvel[c, k] += im * cforce[c, k]
-            cpos[c, k] += dt * cvel[c, k]
-        q0 = cquat[c, 0]
-        q1 = cquat[c, 1]
-        q2 = cquat[c, 2]
-        q3 = cquat[c, 3]
-        tb0, tb1, tb2 = quat_rotate_inv(q0, q1, q2, q3, ctorque[c, 0], ctorque[c, 1], ctorque[c, 2])
-        q0, q1, q2, q3, L0, L1, L2 = free_rotation(q0, q1, q2, q3, cL[c, 0] + h * tb0, cL[c, 1] + h * tb1,
-                                                   cL[c, 2] + h * tb2, cinertia[c, 0], cinertia[c, 1],
-                                                   cinertia[c, 2], dt)
-        cquat[c, 0] = q0
-        cquat[c, 1] = q1
-        cquat[c, 2] = q2
-        cquat[c, 3] = q3
-        cL[c, 0] = L0
-        cL[c, 1] = L1
-        cL[c, 2] = L2
-        _place_clump(c, q0, q1, q2, q3, cpos, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp,
-                     cbox)
+        _kick_drift_place_clump(c, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn, csph,
+                                clump_start, soffset, sx, sx_build, cdisp, cbox)
+
+
+# The unsigned constants of the flat index arithmetic of the vectorised kernels (a literal int64 mixed with a
+# uint64 index would make the index a float in Numba); see numba_config, "vectorised kernels".
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
+_U3 = np.uint64(3)
+_U4 = np.uint64(4)
+_U5 = np.uint64(5)
+
+#: Blocks of clumps of :func:`kick_drift_place_spheres` (contiguous ranges; prange shares them out).
+SPHERE_BLOCKS = 16
+
+
+@njit(**NJIT, inline="always")
+def _kick_drift_place_spheres(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, sx, sx_build, disp, box):
+    # _kick_drift_place_clump for the clumps lo..hi-1 (uint64) of one isotropic sphere at its centre of mass, on
+    # flat views (x[3 c + k], q[4 c + k], box[6 c + k]), written to vectorise: no branch but selects, the
+    # rotation angle's Taylor series only (cos_sinc's branch for |x| < SMALL_ANGLE).  A clump whose half angle
+    # is not small is left as it was, with disp[c] = -1: kick_drift_place_spheres then steps it with the
+    # general code.  The same operations in the same order as the general code: bit-identical results.
+    # Returns the number of clumps left.
+    h = 0.5 * dt
+    left = 0
+    for c in range(lo, hi):
+        c3 = c + c + c
+        c4 = c3 + c
+        c6 = c3 + c3
+        im = h / m[c]
+        v0 = v[c3] + im * f[c3]
+        v1 = v[c3 + _U1] + im * f[c3 + _U1]
+        v2 = v[c3 + _U2] + im * f[c3 + _U2]
+        x0 = x[c3] + dt * v0
+        x1 = x[c3 + _U1] + dt * v1
+        x2 = x[c3 + _U2] + dt * v2
+        q0 = q[c4]
+        q1 = q[c4 + _U1]
+        q2 = q[c4 + _U2]
+        q3 = q[c4 + _U3]
+        tb0, tb1, tb2 = quat_rotate_inv(q0, q1, q2, q3, t[c3], t[c3 + _U1], t[c3 + _U2])
+        L0 = L[c3] + h * tb0
+        L1 = L[c3 + _U1] + h * tb1
+        L2 = L[c3 + _U2] + h * tb2
+        # free_rotation of an isotropic body: _isotropic_rotation, the series of cos_sinc
+        iI = 1.0 / inertia[c3]
+        w0 = L0 * iI
+        w1 = L1 * iI
+        w2 = L2 * iI
+        ww = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        xa = 0.5 * dt * ww
+        small = abs(xa) < SMALL_ANGLE
+        left += 0 if small else 1
+        cs, sc = series_cos_sinc(xa)
+        p0, p1, p2, p3 = isotropic_turn(q0, q1, q2, q3, w0, w1, w2, dt, cs, sc)
+        if ww == 0.0:
+            p0 = q0
+            p1 = q1
+            p2 = q2
+            p3 = q3
+        p0, p1, p2, p3 = renormalised(p0, p1, p2, p3)
+        # _place_clump: the world angular velocity R(q) L / I, 1/|ω|, the sphere at the clump's position
+        o0, o1, o2 = quat_rotate(p0, p1, p2, p3, L0 / inertia[c3], L1 / inertia[c3 + _U1], L2 / inertia[c3 + _U2])
+        oo = o0 * o0 + o1 * o1 + o2 * o2
+        on = 1.0 / math.sqrt(oo)
+        if not oo > 0.0:
+            on = 0.0
+        d0 = x0 - sx_build[c3]
+        d1 = x1 - sx_build[c3 + _U1]
+        d2 = x2 - sx_build[c3 + _U2]
+        if small:
+            v[c3] = v0
+            v[c3 + _U1] = v1
+            v[c3 + _U2] = v2
+            x[c3] = x0
+            x[c3 + _U1] = x1
+            x[c3 + _U2] = x2
+            q[c4] = p0
+            q[c4 + _U1] = p1
+            q[c4 + _U2] = p2
+            q[c4 + _U3] = p3
+            L[c3] = L0
+            L[c3 + _U1] = L1
+            L[c3 + _U2] = L2
+            w[c3] = o0
+            w[c3 + _U1] = o1
+            w[c3 + _U2] = o2
+            wn[c] = on
+            sx[c3] = x0
+            sx[c3 + _U1] = x1
+            sx[c3 + _U2] = x2
+            disp[c] = d0 * d0 + d1 * d1 + d2 * d2
+            box[c6] = d0
+            box[c6 + _U1] = d1
+            box[c6 + _U2] = d2
+            box[c6 + _U3] = d0
+            box[c6 + _U4] = d1
+            box[c6 + _U5] = d2
+        else:
+            disp[c] = -1.0
+    return left
+
+
+@njit(**NJIT_PARALLEL)
+def kick_drift_place_spheres(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start,
+                             soffset, sx, sx_build, cdisp, cbox):
+    """:func:`kick_drift_place` for a system whose clumps are all single spheres at their centres of mass with
+    isotropic inertia (:func:`all_plain_spheres`; sphere c is then clump c), bit-identical to it.
+
+    Written for LLVM's loop vectoriser (numba_config, "vectorised kernels"): on the settled S2 pile of 2000
+    spheres one thread takes ~0.5 of the time of the general kernel (AVX-512 here; docs/engine.md).  The rare
+    clump that turns by more than 2 SMALL_ANGLE in a step goes through the general code afterwards, in its
+    block.
+    """
+    n = cpos.shape[0]
+    h = 0.5 * dt
+    x = cpos.reshape(-1)
+    q = cquat.reshape(-1)
+    v = cvel.reshape(-1)
+    L = cL.reshape(-1)
+    inertia = cinertia.reshape(-1)
+    f = cforce.reshape(-1)
+    t = ctorque.reshape(-1)
+    w = cw.reshape(-1)
+    s = sx.reshape(-1)
+    s0 = sx_build.reshape(-1)
+    box = cbox.reshape(-1)
+    for b in prange(SPHERE_BLOCKS):
+        lo = (b * n) // SPHERE_BLOCKS
+        hi = ((b + 1) * n) // SPHERE_BLOCKS
+        if _kick_drift_place_spheres(uint64(lo), uint64(hi), dt, x, q, v, L, cmass, inertia, f, t, w, cwn, s, s0, cdisp,
+                                     box) > 0:
+            for c in range(lo, hi):
+                if cdisp[c] < 0.0:
+                    _kick_drift_place_clump(c, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn,
+                                            csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
+
+
+@njit(**NJIT)
+def all_plain_spheres(csph, cinertia):
+    """Whether every clump is one sphere at its centre of mass with equal principal moments (the case of
+    :func:`kick_drift_place_spheres`)."""
+    for c in range(csph.shape[0]):
+        if not csph[c] or cinertia[c, 0] != cinertia[c, 1] or cinertia[c, 1] != cinertia[c, 2]:
+            return False
+    return True
 
 
 @njit(**NJIT_PARALLEL)

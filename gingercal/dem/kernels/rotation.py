@@ -42,12 +42,18 @@ SMALL_ANGLE = 1e-2
 
 
 @njit(**NJIT)
+def series_cos_sinc(x):
+    """(cos x, sin(x) / x) by their Taylor series to x^6: exact to round-off for |x| < SMALL_ANGLE only."""
+    x2 = x * x
+    return (1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0))),
+            1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0))))
+
+
+@njit(**NJIT)
 def cos_sinc(x):
     """(cos x, sin(x) / x); by their Taylor series below |x| = SMALL_ANGLE (a step's rotation angles are ~1e-3)."""
     if abs(x) < SMALL_ANGLE:
-        x2 = x * x
-        return (1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0))),
-                1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0))))
+        return series_cos_sinc(x)
     return math.cos(x), math.sin(x) / x
 
 
@@ -76,14 +82,9 @@ def _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, k, phi):
 
 
 @njit(**NJIT)
-def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
-    # q <- q ⊗ (cos(|ω|h/2), sin(|ω|h/2) ω̂) with ω in the body frame
-    w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    if w == 0.0:
-        return q0, q1, q2, q3
-    # the half angle x = |ω| h / 2 of a step is small (1.4e-3 at most in a settling S2 pile), and
-    # sin(x) / |ω| = (h / 2) sin(x) / x: the series, no division (docs/engine.md)
-    c, sc = cos_sinc(0.5 * h * w)
+def isotropic_turn(q0, q1, q2, q3, w0, w1, w2, h, c, sc):
+    """q ⊗ (cos x, sin x ω̂), x = |ω| h / 2, ω in the body frame, from c = cos x and sc = sin(x) / x."""
+    # sin(x) / |ω| = (h / 2) sin(x) / x: no division
     s = 0.5 * h * sc
     b1 = s * w0
     b2 = s * w1
@@ -92,6 +93,28 @@ def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
             q0 * b1 + q1 * c + q2 * b3 - q3 * b2,
             q0 * b2 + q2 * c + q3 * b1 - q1 * b3,
             q0 * b3 + q3 * c + q1 * b2 - q2 * b1)
+
+
+@njit(**NJIT)
+def _isotropic_rotation(q0, q1, q2, q3, w0, w1, w2, h):
+    # q <- q ⊗ (cos(|ω|h/2), sin(|ω|h/2) ω̂) with ω in the body frame
+    w = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if w == 0.0:
+        return q0, q1, q2, q3
+    # the half angle x = |ω| h / 2 of a step is small (1.4e-3 at most in a settling S2 pile): the series
+    c, sc = cos_sinc(0.5 * h * w)
+    return isotropic_turn(q0, q1, q2, q3, w0, w1, w2, h, c, sc)
+
+
+@njit(**NJIT)
+def renormalised(q0, q1, q2, q3):
+    """q / |q|, or q itself when |q| is within 5e-15 of 1 (the flows are exact rotations: round-off only)."""
+    n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    if abs(n2 - 1.0) <= 1e-14:
+        # |q| within 5e-15 of 1: leave it (the square root and division were a fifth of a sphere's step)
+        return q0, q1, q2, q3
+    inv = 1.0 / math.sqrt(n2)  # one division, not four
+    return q0 * inv, q1 * inv, q2 * inv, q3 * inv
 
 
 @njit(**NJIT)
@@ -123,9 +146,5 @@ def free_rotation(q0, q1, q2, q3, L0, L1, L2, I0, I1, I2, h):
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 0, h * L0 / I0)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 1, 0.5 * h * L1 / I1)
         q0, q1, q2, q3, L0, L1, L2 = _body_axis_rotation(q0, q1, q2, q3, L0, L1, L2, 2, 0.5 * h * L2 / I2)
-    n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
-    if abs(n2 - 1.0) <= 1e-14:
-        # |q| within 5e-15 of 1: leave it (the square root and division were a fifth of a sphere's step)
-        return q0, q1, q2, q3, L0, L1, L2
-    inv = 1.0 / math.sqrt(n2)  # one division, not four
-    return q0 * inv, q1 * inv, q2 * inv, q3 * inv, L0, L1, L2
+    q0, q1, q2, q3 = renormalised(q0, q1, q2, q3)
+    return q0, q1, q2, q3, L0, L1, L2

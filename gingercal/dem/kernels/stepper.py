@@ -14,7 +14,9 @@ from numba import njit
 
 from gingercal.dem.kernels.forces import pair_forces, sphere_forces_kick
 from gingercal.dem.kernels.integrate import (
+    all_plain_spheres,
     kick_drift_place,
+    kick_drift_place_spheres,
     move_wall_bodies,
     needs_rebuild,
     place_spheres,
@@ -40,7 +42,7 @@ from gingercal.dem.kernels.neighbours import (
     wall_scan_once,
     wall_sphere_grid,
 )
-from gingercal.numba_config import NJIT, NJIT_PARALLEL
+from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
 
 OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
 
@@ -222,6 +224,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     force = info[6] == 1 or resume
     # none of the optional laws on: the force kernels' clones without them (forces._OPTIONAL)
     plain = not (alpha > 0.0) and kappa == 1.0 and not _any_positive(cohesion)
+    # every clump a sphere at its centre of mass (S2, the beds of spheres): the vectorised integrator
+    spheres = all_plain_spheres(csph, cinertia)
     info[5] = 0
     prime = nsteps == 0
     if prime:
@@ -234,8 +238,12 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
     for k in range(nsteps):
         if not (resume and k == 0):
-            kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start,
-                             soffset, sx, sx_build, cdisp, cbox)
+            if spheres:
+                kick_drift_place_spheres(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
+                                         clump_start, soffset, sx, sx_build, cdisp, cbox)
+            else:
+                kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
+                                 clump_start, soffset, sx, sx_build, cdisp, cbox)
             move_wall_bodies(body_rot, body_pivot, body_vel, body_omega, dt)
         wdisp = wall_displacement(body_rot, body_pivot, build_rot, build_pivot, reach)
         if force or needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
@@ -311,6 +319,12 @@ def _serial(dispatcher, replace=None):
     return _clone(dispatcher, "_serial", replace)
 
 
+def _serial_noalias(dispatcher):
+    # the serial clone of a kernel written to vectorise, its arrays marked noalias as the parallel regions' are
+    # (numba_config.noalias)
+    return noalias(_serial(dispatcher))
+
+
 # The force kernels without the optional laws (forces._OPTIONAL), parallel and serial
 pair_forces_plain = _clone(pair_forces, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
 sphere_forces_kick_plain = _clone(sphere_forces_kick, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
@@ -324,6 +338,7 @@ rebuild_serial = _serial(rebuild, {"pair_scan": _pair_scan_s, "wall_scan": _wall
 run_steps_serial = _serial(run_steps, {
     "rebuild": rebuild_serial,
     "kick_drift_place": _serial(kick_drift_place),
+    "kick_drift_place_spheres": _serial_noalias(kick_drift_place_spheres),
     "place_spheres": _serial(place_spheres),
     "pair_forces": _serial(pair_forces),
     "sphere_forces_kick": _serial(sphere_forces_kick),
