@@ -440,6 +440,85 @@ def test_the_plain_force_kernels_equal_the_general_ones_with_the_optional_laws_o
         assert np.array_equal(general[k], plain[k]), k
 
 
+def _single_sphere_pile(seed=6, n=240):
+    # single spheres only (every clump csph, isotropic: the vectorised kernels), two radii and two particle
+    # materials, dropped into a cylinder on a plane with some spin
+    rng = np.random.default_rng(seed)
+    g = (np.arange(7) - 3) * 0.0085
+    pos = np.stack(np.meshgrid(g, g, np.arange(8) * 0.0085 + 0.005, indexing="ij"), -1).reshape(-1, 3)
+    pos = pos[np.hypot(pos[:, 0], pos[:, 1]) < 0.026][:n]
+    pos += rng.uniform(-0.0008, 0.0008, pos.shape)
+    radii = np.where(rng.uniform(size=len(pos)) < 0.3, 0.0032, 0.004)
+    st = spheres(pos, radii, SOFT.density, velocities=rng.normal(0, 0.2, pos.shape), omega=rng.normal(0, 20.0, pos.shape))
+    st.sphere_material[:] = (rng.uniform(size=len(pos)) < 0.5).astype(st.sphere_material.dtype)
+    soft2 = SolidSpec("soft2", 1200.0, 2.0e7, 0.35)
+    mats = MaterialTable((SOFT, soft2, STEEL), {(0, 0): PairSpec(0.5, 0.4, 0.2), (0, 1): PairSpec(0.4, 0.5, 0.1),
+                                               (1, 1): PairSpec(0.3, 0.6, 0.3), (0, 2): PairSpec(0.5, 0.4, 0.2),
+                                               (1, 2): PairSpec(0.6, 0.3, 0.0)})
+    walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=2),
+             Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1, material=2)]
+    return st, mats, walls
+
+
+def _hedgehog(n=300):
+    # one large sphere (index 0: its row of the half list holds every pair) with n small ones on a shell
+    # around it, pressed in, spinning: a row longer than PAIR_CHUNK, so chunks cut it
+    k = np.arange(n) + 0.5
+    theta = np.arccos(1.0 - 2.0 * k / n)
+    phi = math.pi * (1.0 + math.sqrt(5.0)) * k
+    shell = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], 1)
+    rng = np.random.default_rng(8)
+    pos = np.concatenate([[[0.0, 0.0, 0.0]], shell * (0.054 + rng.uniform(-0.0004, 0.0002, (n, 1)))])
+    radii = np.concatenate([[0.05], np.full(n, 0.004)])
+    vel = np.concatenate([[[0.0, 0.0, 0.0]], -0.05 * shell + rng.normal(0, 0.05, (n, 3))])
+    st = spheres(pos, radii, SOFT.density, velocities=vel, omega=rng.normal(0, 20.0, (n + 1, 3)))
+    return st, table(mur=0.2), []
+
+
+@pytest.mark.parametrize("scene", ["pile", "hedgehog"])
+@pytest.mark.parametrize("model,clip", [("cdt", False), ("cdt_liggghts", False), ("cdt_liggghts", True)])
+def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(scene, model, clip):
+    # a system of single spheres takes forces.pair_forces_spheres (chunks of PAIR_CHUNK pairs, computed
+    # branch-free, then summed row by row); on the same state it must give the bits of pair_forces_plain,
+    # with chunks that cut rows, rows without pairs, listed pairs that do not touch
+    import inspect
+
+    from gingercal.dem.kernels import forces, integrate, stepper
+
+    st, mats, walls = _single_sphere_pile() if scene == "pile" else _hedgehog()
+    g = (0.0, 0.0, -60.0) if scene == "pile" else (0.0, 0.0, 0.0)
+    sim = Simulation(st, mats, walls, EngineSettings(gravity=g, rolling_model=model, clip_tension=clip))
+    sim.run(1200 if scene == "pile" else 3)
+    a = sim.a
+    assert integrate.all_plain_spheres(a["csph"], a["cinertia"])
+    npairs = int(a["row_start"][-1])
+    rows = np.diff(a["row_start"])
+    assert npairs > 2 * forces.PAIR_CHUNK and 100 < sim.contact_count() < npairs
+    if scene == "pile":
+        assert (rows == 0).any()
+    else:
+        assert rows[0] > forces.PAIR_CHUNK
+    s = sim.settings
+    scalars = dict(dt=sim.dt, model=s.rolling_code, clip=s.clip_tension, epsd_damping=0.0, rolling_hist=False,
+                   alpha=0.0, vref=1.0, kappa=1.0)
+    flat = {"x": "sx", "v": "cvel", "w": "cw", "h": "ht", "pf": "pair_f", "ptj": "pair_tj"}
+    written = ["ht", "pair_f", "pair_tj", "sf", "st", "esph"]
+    start = {k: a[k].copy() for k in written}
+    results = []
+    for f in (stepper.pair_forces_plain, forces.pair_forces_spheres,
+              stepper.run_steps_serial.py_func.__globals__["pair_forces_spheres"]):
+        for k in written:
+            a[k][...] = start[k]
+        f(*[scalars[k] if k in scalars else a[flat[k]].reshape(-1) if k in flat else a[k]
+            for k in inspect.signature(f.py_func).parameters])
+        results.append({k: a[k].copy() for k in written})
+    plain = results[0]
+    assert np.abs(plain["esph"] - start["esph"]).max() > 0 and np.abs(plain["st"]).max() > 0
+    for got in results[1:]:
+        for k in written:
+            assert np.array_equal(got[k], plain[k]), k
+
+
 def test_a_single_sphere_off_its_centre_of_mass_keeps_the_general_path():
     st = spheres(np.array([[0.0, 0.0, 0.01], [0.02, 0.0, 0.01]]), 0.004, SOFT.density)
     st.sphere_offset[1] = (0.001, 0.0, 0.0)  # an eccentric sphere: its centre is not the clump's position

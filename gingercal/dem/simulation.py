@@ -12,6 +12,7 @@ import numpy as np
 
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
 from gingercal.dem.kernels.energy import elastic_energy
+from gingercal.dem.kernels.forces import PAIR_CHUNK
 from gingercal.dem.kernels.stepper import GROW, NAN, OK, RUNAWAY, run_steps, run_steps_serial
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
 from gingercal.dem.settings import (
@@ -50,6 +51,9 @@ _WALL = ("wall_type", "wall_body", "wall_mat", "wall_geom", "body_rot", "body_pi
 _BROAD = ("cbr", "cid", "cgrid", "ccell_of", "ccell_start", "ccell_list", "ccell_xyz", "cc_start", "cc_list")
 #: The rebuild trigger: each clump's box of sphere displacements, its and its spheres' clearance to the walls.
 _TRIGGER = ("cbox", "cclear", "sclear")
+#: Scratch of the vectorised pair kernel, one row a thread (forces.pair_forces_spheres); made anew on restore
+#: (the thread count may differ), not in checkpoints.
+_SCRATCH = ("pbuf", "ibuf")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
@@ -163,6 +167,7 @@ class Simulation:
             if "cclear" not in self.a:  # ... and before the wall clearances: the skin (the rule of then) until a rebuild
                 self.a.update(self._trigger_arrays(self.a["cpos"].shape[0], self.a["sr"].shape[0],
                                                    float(_restore["skin"])))
+            self.a.update(self._scratch_arrays())
             self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
@@ -317,6 +322,7 @@ class Simulation:
         a.update(self._wall_index(w["wall_type"], w["wall_geom"], float(state.sphere_radius.max()) + self.skin))
         a.update(self._broad_arrays(state.clump_start, state.sphere_offset, state.sphere_radius))
         a.update(self._trigger_arrays(n, m, self.skin))
+        a.update(self._scratch_arrays())
         tab = self.materials.arrays()
         for k in _TABLE:
             a[k] = np.ascontiguousarray(tab[k], dtype=f8)
@@ -326,6 +332,12 @@ class Simulation:
     def _trigger_arrays(n: int, m: int, skin: float) -> dict[str, np.ndarray]:
         # written by every step (cbox) and rebuild (the clearances); the skin until the first rebuild
         return {"cbox": np.zeros((n, 6)), "cclear": np.full(n, skin), "sclear": np.full(m, skin)}
+
+    @staticmethod
+    def _scratch_arrays() -> dict[str, np.ndarray]:
+        # one row for each thread Numba may run (numba.get_thread_id() < NUMBA_NUM_THREADS)
+        t = max(1, int(numba.config.NUMBA_NUM_THREADS))
+        return {"pbuf": np.zeros((t, 6 * PAIR_CHUNK)), "ibuf": np.zeros((t, PAIR_CHUNK), dtype=np.int64)}
 
     def _broad(self, n_spheres: int, n_clumps: int) -> bool:
         # whether the pair scan goes through the clumps' bounding spheres (EngineSettings.broad_phase)
@@ -448,7 +460,7 @@ class Simulation:
             a = self.a
             self._args = [a[k] for k in _CLUMP] + [a[k] for k in _SPHERE] + [float(a["sr"].max())] + \
                          [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _BROAD] + \
-                         [a[k] for k in _TRIGGER] + [a[k] for k in _TABLE]
+                         [a[k] for k in _TRIGGER] + [a[k] for k in _SCRATCH] + [a[k] for k in _TABLE]
         return self._args
 
     def _call(self, nsteps: int) -> int:
@@ -718,7 +730,7 @@ class Simulation:
             "provenance": provenance("dem checkpoint", parameters=self.settings.to_dict()),
         }
         buf = io.BytesIO()
-        np.savez(buf, meta=np.array(json.dumps(meta)), **{f"a_{k}": v for k, v in self.a.items()})
+        np.savez(buf, meta=np.array(json.dumps(meta)), **{f"a_{k}": v for k, v in self.a.items() if k not in _SCRATCH})
         return atomic_write_bytes(path, buf.getvalue())
 
     @classmethod

@@ -23,6 +23,7 @@ import math
 
 from numba import njit
 
+from gingercal.dem.kernels.fmath import fsqrt
 from gingercal.numba_config import NJIT
 
 SQRT56 = math.sqrt(5.0 / 6.0)
@@ -40,7 +41,7 @@ def rotate_into_plane(x0, x1, x2, nx, ny, nz):
         x2 -= xn * nz
         new2 = x0 * x0 + x1 * x1 + x2 * x2
         if new2 > 0.0 and xn != 0.0:
-            s = math.sqrt(old2 / new2)
+            s = fsqrt(old2 / new2)
             x0 *= s
             x1 *= s
             x2 *= s
@@ -98,10 +99,10 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip,
                                subtracts the stored part, see Simulation.energy)
     x0, x1, x2 : float, m      the updated history
     """
-    sq = math.sqrt(Rs * delta)
+    sq = fsqrt(Rs * delta)
     fne = 4.0 / 3.0 * Es * sq * delta
     vn = vx * nx + vy * ny + vz * nz  # rate of change of the overlap
-    fnd = -2.0 * SQRT56 * beta * math.sqrt(2.0 * Es * sq * ms) * vn
+    fnd = -2.0 * SQRT56 * beta * fsqrt(2.0 * Es * sq * ms) * vn
     fn = fne + fnd
     if clip and fn < 0.0:
         fn = 0.0
@@ -118,11 +119,11 @@ def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, Rs, ms, Es, Gs, beta, mu, clip,
     x1 += ty * dt
     x2 += tz * dt
     St = 8.0 * Gs * sq
-    eta = -2.0 * SQRT56 * beta * math.sqrt(St * ms)
+    eta = -2.0 * SQRT56 * beta * fsqrt(St * ms)
     xi2 = x0 * x0 + x1 * x1 + x2 * x2
     cap = mu * abs(fn)
     if St * St * xi2 > cap * cap:
-        s = cap / (St * math.sqrt(xi2))
+        s = cap / (St * fsqrt(xi2))
         x0 *= s
         x1 *= s
         x2 *= s

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+import numpy as np
+from numba import get_thread_id, njit, prange, uint64
 
 from gingercal.dem.kernels.contact_law import (
     CDT,
@@ -28,12 +29,15 @@ from gingercal.dem.kernels.contact_law import (
 from gingercal.dem.kernels.neighbours import ROW_BLOCKS, row_block
 from gingercal.dem.kernels.rotation import quat_rotate_inv
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_reference
-from gingercal.numba_config import NJIT, NJIT_PARALLEL
+from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
 
 # False in the "plain" clones of the force kernels (stepper.py; a compile-time constant to Numba): the
 # optional laws (speed-dependent restitution, anisotropic friction, cohesion) and their tests are
 # compiled out.  The stepping loop calls the plain clones when none of them is on.
 _OPTIONAL = True
+# True in the serial clone of pair_forces_spheres: its scratch is row 0 (get_thread_id needs the threading
+# layer running, which a serial call does not start)
+_SERIAL = False
 
 
 @njit(**NJIT, inline="always")
@@ -44,6 +48,20 @@ def long_axis(cquat, c):
     y = cquat[c, 2]
     z = cquat[c, 3]
     return 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)
+
+
+@njit(**NJIT, inline="always")
+def _row_sums(i, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er):
+    # row i's force and torque on sphere i, its dissipated energies added
+    sf[i, 0] = f0
+    sf[i, 1] = f1
+    sf[i, 2] = f2
+    st[i, 0] = t0
+    st[i, 1] = t1
+    st[i, 2] = t2
+    esph[i, 0] += ed
+    esph[i, 1] += ef
+    esph[i, 2] += er
 
 
 @njit(**NJIT_PARALLEL)
@@ -194,15 +212,167 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
                 pair_tj[p, 0] = u0 + rj0
                 pair_tj[p, 1] = u1 + rj1
                 pair_tj[p, 2] = u2 + rj2
-            sf[i, 0] = f0
-            sf[i, 1] = f1
-            sf[i, 2] = f2
-            st[i, 0] = t0
-            st[i, 1] = t1
-            st[i, 2] = t2
-            esph[i, 0] += ed
-            esph[i, 1] += ef
-            esph[i, 2] += er
+            _row_sums(i, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
+
+
+# -- the pair forces of a system of single spheres, vectorised ---------------------------------------------
+
+#: Pairs a chunk of :func:`pair_forces_spheres` (its per-thread scratch: PAIR_CHUNK partner rows and six
+#: columns of torque on i and energies).
+PAIR_CHUNK = 256
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
+_U3 = np.uint64(3)
+_U4 = np.uint64(4)
+_U5 = np.uint64(5)
+_UCHUNK = np.uint64(PAIR_CHUNK)
+
+
+@noalias
+@njit(**NJIT)
+def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star, G_star, beta, mu_s,
+                       mu_r, model, clip, dt):
+    """pair_forces' loop body for the pairs p0 .. p0 + n - 1 (uint64) of spheres that are their own clumps.
+
+    Sphere i is clump i; ``rows[k]`` is the row of pair p0 + k; ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj``
+    are flat views (x[3 i + k]).  Written for the loop vectoriser (numba_config, "vectorised kernels"; a
+    kernel of its own, compiled with its arrays noalias: inlined into a parallel region's loop, LLVM could
+    no longer tell the views apart): every pair is computed, and a pair that does not touch stores zeros
+    (selects, not branches).  The same operations in the same order as :func:`pair_forces`: bit-identical
+    forces.  Writes the pair's slots (h, pf, ptj) and, in ``buf``, column c of pair k at c PAIR_CHUNK + k:
+    the torque on i (0-2) and the energies dissipated by damping, friction and rolling (3-5), for the row
+    sums.
+    """
+    for k in range(n):
+        p = p0 + k
+        p3 = p + p + p
+        i = rows[k]
+        j = pair_j[p]
+        i3 = uint64(i + i + i)
+        j3 = uint64(j + j + j)
+        dx = x[j3] - x[i3]
+        dy = x[j3 + _U1] - x[i3 + _U1]
+        dz = x[j3 + _U2] - x[i3 + _U2]
+        d2 = dx * dx + dy * dy + dz * dz
+        rsum = sr[i] + sr[j]
+        touch = d2 < rsum * rsum
+        d = math.sqrt(d2)
+        delta = rsum - d
+        inv = 1.0 / d
+        nx = dx * inv
+        ny = dy * inv
+        nz = dz * inv
+        ai = sr[i] - 0.5 * delta
+        aj = sr[j] - 0.5 * delta
+        # both spheres at their clumps' centres: v = v_i - v_j + (ai ω_i + aj ω_j) × n
+        g0 = ai * w[i3] + aj * w[j3]
+        g1 = ai * w[i3 + _U1] + aj * w[j3 + _U1]
+        g2 = ai * w[i3 + _U2] + aj * w[j3 + _U2]
+        v0 = v[i3] - v[j3] + (g1 * nz - g2 * ny)
+        v1 = v[i3 + _U1] - v[j3 + _U1] + (g2 * nx - g0 * nz)
+        v2 = v[i3 + _U2] - v[j3 + _U2] + (g0 * ny - g1 * nx)
+        Rs = sr[i] * sr[j] / rsum
+        ms = cmass[i] * cmass[j] / (cmass[i] + cmass[j])
+        mi = smat[i]
+        mj = smat[j]
+        Es = E_star[mi, mj]
+        fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
+            delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
+            h[p3], h[p3 + _U1], h[p3 + _U2])
+        mur = mu_r[mi, mj]
+        if model == CDT:
+            ri0, ri1, ri2 = cdt_torque(mur, fne, ai, wn[i], w[i3], w[i3 + _U1], w[i3 + _U2])
+            rj0, rj1, rj2 = cdt_torque(mur, fne, aj, wn[j], w[j3], w[j3 + _U1], w[j3 + _U2])
+        else:
+            ri0, ri1, ri2, rj0, rj1, rj2, _m0, _m1, _m2 = rolling_torque(
+                CDT_LIGGGHTS, mur, fne, nx, ny, nz, w[i3], w[i3 + _U1], w[i3 + _U2], w[j3], w[j3 + _U1], w[j3 + _U2],
+                0.0, 0.0, Rs, 0.0, 0.0, 0.0, dt, 0.0, 0.0, 0.0)
+        e_r = 0.0
+        if mur > 0.0:
+            e_r = (ri0 * w[i3] + ri1 * w[i3 + _U1] + ri2 * w[i3 + _U2]
+                   + rj0 * w[j3] + rj1 * w[j3 + _U1] + rj2 * w[j3 + _U2]) * dt
+        u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
+        t0 = u0 + ri0
+        t1 = u1 + ri1
+        t2 = u2 + ri2
+        u0, u1, u2 = lever_torque(aj, nx, ny, nz, fx, fy, fz)
+        u0 += rj0
+        u1 += rj1
+        u2 += rj2
+        if not touch:
+            # not touching: the contact (if any) ended, its history with it
+            h0 = h1 = h2 = fx = fy = fz = t0 = t1 = t2 = u0 = u1 = u2 = e_d = e_f = e_r = 0.0
+        h[p3] = h0
+        h[p3 + _U1] = h1
+        h[p3 + _U2] = h2
+        pf[p3] = fx
+        pf[p3 + _U1] = fy
+        pf[p3 + _U2] = fz
+        ptj[p3] = u0
+        ptj[p3 + _U1] = u1
+        ptj[p3 + _U2] = u2
+        buf[k] = t0
+        buf[_UCHUNK + k] = t1
+        buf[_UCHUNK + _UCHUNK + k] = t2
+        buf[_U3 * _UCHUNK + k] = e_d
+        buf[_U4 * _UCHUNK + k] = e_f
+        buf[_U5 * _UCHUNK + k] = e_r
+
+
+@njit(**NJIT_PARALLEL)
+def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf, ptj, sf, st, esph, E_star, G_star, beta,
+                        mu_s, mu_r, model, clip, dt, pbuf, ibuf):
+    """:func:`pair_forces` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling) for a system whose clumps are all
+    single spheres at their centres of mass (integrate.all_plain_spheres), bit-identical to it.
+
+    Each block of rows goes in chunks of PAIR_CHUNK pairs through :func:`sphere_pairs_chunk`, written for
+    LLVM's loop vectoriser, then its rows are summed in the order of pair_forces.  ``pbuf`` (threads, 6 PAIR_CHUNK) float64 and ``ibuf`` (threads, PAIR_CHUNK) int64 are
+    the scratch of each thread (numba.get_thread_id).  ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj`` are flat
+    views (``reshape(-1)``, made by the caller: made here, LLVM loses track of which argument each view is
+    and gives up the vectorisation) of ``sx``, ``cvel``, ``cw``, ``ht`` (three columns of ξ), ``pair_f`` and
+    ``pair_tj``.
+    """
+    for blk in prange(ROW_BLOCKS):
+        tid = 0 if _SERIAL else get_thread_id()
+        buf = pbuf[tid]
+        rows = ibuf[tid]
+        r0 = row_block(row_start, blk, ROW_BLOCKS)
+        r1 = row_block(row_start, blk + 1, ROW_BLOCKS)
+        # running sums of the current row i (carried from chunk to chunk); rows without pairs get zeros
+        i = r0
+        f0 = f1 = f2 = t0 = t1 = t2 = ed = ef = er = 0.0
+        fill = r0
+        p = row_start[r0]
+        end = row_start[r1]
+        while p < end:
+            n = min(PAIR_CHUNK, end - p)
+            for k in range(n):
+                while row_start[fill + 1] <= p + k:
+                    fill += 1
+                rows[k] = fill
+            sphere_pairs_chunk(uint64(p), uint64(n), rows, x, sr, smat, v, w, cwn, cmass, pair_j, h, pf, ptj, buf,
+                               E_star, G_star, beta, mu_s, mu_r, model, clip, dt)
+            for k in range(n):
+                r = rows[k]
+                while i < r:
+                    _row_sums(i, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
+                    f0 = f1 = f2 = t0 = t1 = t2 = ed = ef = er = 0.0
+                    i += 1
+                q = 3 * (p + k)
+                f0 += pf[q]
+                f1 += pf[q + 1]
+                f2 += pf[q + 2]
+                t0 += buf[k]
+                t1 += buf[PAIR_CHUNK + k]
+                t2 += buf[2 * PAIR_CHUNK + k]
+                ed += buf[3 * PAIR_CHUNK + k]
+                ef += buf[4 * PAIR_CHUNK + k]
+                er -= buf[5 * PAIR_CHUNK + k]
+            p += n
+        while i < r1:
+            _row_sums(i, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
+            f0 = f1 = f2 = t0 = t1 = t2 = ed = ef = er = 0.0
+            i += 1
 
 
 @njit(**NJIT, inline="always")

@@ -12,7 +12,8 @@ import types
 
 from numba import njit
 
-from gingercal.dem.kernels.forces import pair_forces, sphere_forces_kick
+from gingercal.dem.kernels.contact_law import EPSD
+from gingercal.dem.kernels.forces import pair_forces, pair_forces_spheres, sphere_forces_kick
 from gingercal.dem.kernels.integrate import (
     all_plain_spheres,
     kick_drift_place,
@@ -210,7 +211,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
               old_whr, wact, wscratch, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
               cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list, cbox, cclear, sclear,
-              E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, rolling_hist, info):
+              pbuf, ibuf, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
     ``info[5] == 1`` on entry resumes a step whose rebuild needed growth: its drift is not repeated.
@@ -224,8 +225,17 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     force = info[6] == 1 or resume
     # none of the optional laws on: the force kernels' clones without them (forces._OPTIONAL)
     plain = not (alpha > 0.0) and kappa == 1.0 and not _any_positive(cohesion)
-    # every clump a sphere at its centre of mass (S2, the beds of spheres): the vectorised integrator
+    # every clump a sphere at its centre of mass (S2, the beds of spheres): the vectorised integrator, and
+    # with the plain laws and constant-torque rolling the vectorised pair kernel
     spheres = all_plain_spheres(csph, cinertia)
+    sphere_pairs = spheres and plain and model != EPSD and ht.shape[1] == 3
+    # its flat views (the arrays do not change within a call)
+    sx_f = sx.reshape(-1)
+    cvel_f = cvel.reshape(-1)
+    cw_f = cw.reshape(-1)
+    ht_f = ht.reshape(-1)
+    pair_f_f = pair_f.reshape(-1)
+    pair_tj_f = pair_tj.reshape(-1)
     info[5] = 0
     prime = nsteps == 0
     if prime:
@@ -262,10 +272,15 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             info[6] = 0
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
+        if sphere_pairs:
+            pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, row_start, pair_j, ht_f, pair_f_f, pair_tj_f,
+                                sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip, dt, pbuf, ibuf)
         if plain:
-            pair_forces_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start,
-                              pair_j, ht, hr, pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r,
-                              cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa)
+            if not sphere_pairs:
+                pair_forces_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
+                                  row_start, pair_j, ht, hr, pair_f, pair_tj, sf, st, esph, E_star, G_star, beta,
+                                  mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
+                                  alpha, vref, kappa)
             sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart,
                                      tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body,
                                      wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf,
@@ -321,8 +336,8 @@ def _serial(dispatcher, replace=None):
 
 def _serial_noalias(dispatcher):
     # the serial clone of a kernel written to vectorise, its arrays marked noalias as the parallel regions' are
-    # (numba_config.noalias)
-    return noalias(_serial(dispatcher))
+    # (numba_config.noalias); forces._SERIAL: one thread, one row of scratch
+    return noalias(_serial(dispatcher, {"_SERIAL": True}))
 
 
 # The force kernels without the optional laws (forces._OPTIONAL), parallel and serial
@@ -339,6 +354,7 @@ run_steps_serial = _serial(run_steps, {
     "rebuild": rebuild_serial,
     "kick_drift_place": _serial(kick_drift_place),
     "kick_drift_place_spheres": _serial_noalias(kick_drift_place_spheres),
+    "pair_forces_spheres": _serial_noalias(pair_forces_spheres),
     "place_spheres": _serial(place_spheres),
     "pair_forces": _serial(pair_forces),
     "sphere_forces_kick": _serial(sphere_forces_kick),
