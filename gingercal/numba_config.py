@@ -50,14 +50,18 @@ if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY
 
 # -- vectorised kernels --------------------------------------------------------------------------------
 # LLVM's loop vectoriser turns a kernel's loop into SIMD code (AVX-512 / AVX2 where the CPU has them)
-# only when it can prove that the loop's stores do not feed its loads.  Three things stand in its way in
-# Numba code, and the kernels written to vectorise (integrate.kick_drift_place_spheres) avoid them:
+# only when it can prove that the loop's stores do not feed its loads.  What stands in its way in Numba
+# code, and how the kernels written to vectorise (integrate.kick_drift_place_spheres,
+# forces.sphere_pairs_chunk) avoid it (docs/engine.md, session 21):
 # 1. a signed index from an arbitrary start may be negative, and Numba's negative-index wraparound makes
 #    the address a select: those kernels index with uint64 (no wraparound) into flat views of the arrays;
 # 2. a 2-D array's row stride is a run-time value, so a[i, 1] may be a[i + 1, 0]: they use flat views,
 #    where the stride is a literal;
 # 3. arguments may alias: parallel regions are compiled with their arrays marked ``noalias`` (Numba's
-#    parfor lowering does it), and :func:`noalias` marks a serial kernel's arguments the same way.
+#    parfor lowering does it), and :func:`noalias` marks a serial kernel's arguments the same way; a view
+#    made inside the kernel that loops over it can lose that mark, so callers pass the flat views;
+# 4. math.sqrt is a libm call, kept as a call where LLVM cannot prove its argument non-negative:
+#    kernels/fmath.fsqrt is the intrinsic.
 # The flat index arithmetic (3 c + k in uint64) makes LLVM check at run time that no index wraps around:
 # one check per array, more than LLVM's default budget of 16, hence the raised threshold (set once per
 # process, before any kernel compiles; it changes which loops may be vectorised, never what they compute).

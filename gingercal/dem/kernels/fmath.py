@@ -2,8 +2,17 @@
 
 from __future__ import annotations
 
+import numpy as np
 from numba.core import types
 from numba.extending import intrinsic
+
+# Unsigned constants for the flat index arithmetic of the vectorised kernels (3 c + k in uint64): a literal
+# int64 mixed with a uint64 index would make the index a float in Numba (numba_config, "vectorised kernels").
+U1 = np.uint64(1)
+U2 = np.uint64(2)
+U3 = np.uint64(3)
+U4 = np.uint64(4)
+U5 = np.uint64(5)
 
 
 @intrinsic

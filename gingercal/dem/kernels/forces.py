@@ -26,6 +26,7 @@ from gingercal.dem.kernels.contact_law import (
     rolling_torque,
     with_cohesion,
 )
+from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5
 from gingercal.dem.kernels.neighbours import ROW_BLOCKS, row_block
 from gingercal.dem.kernels.rotation import quat_rotate_inv
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_reference
@@ -220,11 +221,6 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
 #: Pairs a chunk of :func:`pair_forces_spheres` (its per-thread scratch: PAIR_CHUNK partner rows and six
 #: columns of torque on i and energies).
 PAIR_CHUNK = 256
-_U1 = np.uint64(1)
-_U2 = np.uint64(2)
-_U3 = np.uint64(3)
-_U4 = np.uint64(4)
-_U5 = np.uint64(5)
 _UCHUNK = np.uint64(PAIR_CHUNK)
 
 
@@ -251,8 +247,8 @@ def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf,
         i3 = uint64(i + i + i)
         j3 = uint64(j + j + j)
         dx = x[j3] - x[i3]
-        dy = x[j3 + _U1] - x[i3 + _U1]
-        dz = x[j3 + _U2] - x[i3 + _U2]
+        dy = x[j3 + U1] - x[i3 + U1]
+        dz = x[j3 + U2] - x[i3 + U2]
         d2 = dx * dx + dy * dy + dz * dz
         rsum = sr[i] + sr[j]
         touch = d2 < rsum * rsum
@@ -266,11 +262,11 @@ def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf,
         aj = sr[j] - 0.5 * delta
         # both spheres at their clumps' centres: v = v_i - v_j + (ai ω_i + aj ω_j) × n
         g0 = ai * w[i3] + aj * w[j3]
-        g1 = ai * w[i3 + _U1] + aj * w[j3 + _U1]
-        g2 = ai * w[i3 + _U2] + aj * w[j3 + _U2]
+        g1 = ai * w[i3 + U1] + aj * w[j3 + U1]
+        g2 = ai * w[i3 + U2] + aj * w[j3 + U2]
         v0 = v[i3] - v[j3] + (g1 * nz - g2 * ny)
-        v1 = v[i3 + _U1] - v[j3 + _U1] + (g2 * nx - g0 * nz)
-        v2 = v[i3 + _U2] - v[j3 + _U2] + (g0 * ny - g1 * nx)
+        v1 = v[i3 + U1] - v[j3 + U1] + (g2 * nx - g0 * nz)
+        v2 = v[i3 + U2] - v[j3 + U2] + (g0 * ny - g1 * nx)
         Rs = sr[i] * sr[j] / rsum
         ms = cmass[i] * cmass[j] / (cmass[i] + cmass[j])
         mi = smat[i]
@@ -278,19 +274,19 @@ def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf,
         Es = E_star[mi, mj]
         fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
             delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
-            h[p3], h[p3 + _U1], h[p3 + _U2])
+            h[p3], h[p3 + U1], h[p3 + U2])
         mur = mu_r[mi, mj]
         if model == CDT:
-            ri0, ri1, ri2 = cdt_torque(mur, fne, ai, wn[i], w[i3], w[i3 + _U1], w[i3 + _U2])
-            rj0, rj1, rj2 = cdt_torque(mur, fne, aj, wn[j], w[j3], w[j3 + _U1], w[j3 + _U2])
+            ri0, ri1, ri2 = cdt_torque(mur, fne, ai, wn[i], w[i3], w[i3 + U1], w[i3 + U2])
+            rj0, rj1, rj2 = cdt_torque(mur, fne, aj, wn[j], w[j3], w[j3 + U1], w[j3 + U2])
         else:
             ri0, ri1, ri2, rj0, rj1, rj2, _m0, _m1, _m2 = rolling_torque(
-                CDT_LIGGGHTS, mur, fne, nx, ny, nz, w[i3], w[i3 + _U1], w[i3 + _U2], w[j3], w[j3 + _U1], w[j3 + _U2],
+                CDT_LIGGGHTS, mur, fne, nx, ny, nz, w[i3], w[i3 + U1], w[i3 + U2], w[j3], w[j3 + U1], w[j3 + U2],
                 0.0, 0.0, Rs, 0.0, 0.0, 0.0, dt, 0.0, 0.0, 0.0)
         e_r = 0.0
         if mur > 0.0:
-            e_r = (ri0 * w[i3] + ri1 * w[i3 + _U1] + ri2 * w[i3 + _U2]
-                   + rj0 * w[j3] + rj1 * w[j3 + _U1] + rj2 * w[j3 + _U2]) * dt
+            e_r = (ri0 * w[i3] + ri1 * w[i3 + U1] + ri2 * w[i3 + U2]
+                   + rj0 * w[j3] + rj1 * w[j3 + U1] + rj2 * w[j3 + U2]) * dt
         u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
         t0 = u0 + ri0
         t1 = u1 + ri1
@@ -303,20 +299,20 @@ def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf,
             # not touching: the contact (if any) ended, its history with it
             h0 = h1 = h2 = fx = fy = fz = t0 = t1 = t2 = u0 = u1 = u2 = e_d = e_f = e_r = 0.0
         h[p3] = h0
-        h[p3 + _U1] = h1
-        h[p3 + _U2] = h2
+        h[p3 + U1] = h1
+        h[p3 + U2] = h2
         pf[p3] = fx
-        pf[p3 + _U1] = fy
-        pf[p3 + _U2] = fz
+        pf[p3 + U1] = fy
+        pf[p3 + U2] = fz
         ptj[p3] = u0
-        ptj[p3 + _U1] = u1
-        ptj[p3 + _U2] = u2
+        ptj[p3 + U1] = u1
+        ptj[p3 + U2] = u2
         buf[k] = t0
         buf[_UCHUNK + k] = t1
         buf[_UCHUNK + _UCHUNK + k] = t2
-        buf[_U3 * _UCHUNK + k] = e_d
-        buf[_U4 * _UCHUNK + k] = e_f
-        buf[_U5 * _UCHUNK + k] = e_r
+        buf[U3 * _UCHUNK + k] = e_d
+        buf[U4 * _UCHUNK + k] = e_f
+        buf[U5 * _UCHUNK + k] = e_r
 
 
 @njit(**NJIT_PARALLEL)

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit, prange, uint64
 
+from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5
 from gingercal.dem.kernels.rotation import (
     SMALL_ANGLE,
     free_rotation,
@@ -120,14 +120,6 @@ def kick_drift_place(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt
                                 clump_start, soffset, sx, sx_build, cdisp, cbox)
 
 
-# The unsigned constants of the flat index arithmetic of the vectorised kernels (a literal int64 mixed with a
-# uint64 index would make the index a float in Numba); see numba_config, "vectorised kernels".
-_U1 = np.uint64(1)
-_U2 = np.uint64(2)
-_U3 = np.uint64(3)
-_U4 = np.uint64(4)
-_U5 = np.uint64(5)
-
 #: Blocks of clumps of :func:`kick_drift_place_spheres` (contiguous ranges; prange shares them out).
 SPHERE_BLOCKS = 16
 
@@ -148,19 +140,19 @@ def _kick_drift_place_spheres(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, s
         c6 = c3 + c3
         im = h / m[c]
         v0 = v[c3] + im * f[c3]
-        v1 = v[c3 + _U1] + im * f[c3 + _U1]
-        v2 = v[c3 + _U2] + im * f[c3 + _U2]
+        v1 = v[c3 + U1] + im * f[c3 + U1]
+        v2 = v[c3 + U2] + im * f[c3 + U2]
         x0 = x[c3] + dt * v0
-        x1 = x[c3 + _U1] + dt * v1
-        x2 = x[c3 + _U2] + dt * v2
+        x1 = x[c3 + U1] + dt * v1
+        x2 = x[c3 + U2] + dt * v2
         q0 = q[c4]
-        q1 = q[c4 + _U1]
-        q2 = q[c4 + _U2]
-        q3 = q[c4 + _U3]
-        tb0, tb1, tb2 = quat_rotate_inv(q0, q1, q2, q3, t[c3], t[c3 + _U1], t[c3 + _U2])
+        q1 = q[c4 + U1]
+        q2 = q[c4 + U2]
+        q3 = q[c4 + U3]
+        tb0, tb1, tb2 = quat_rotate_inv(q0, q1, q2, q3, t[c3], t[c3 + U1], t[c3 + U2])
         L0 = L[c3] + h * tb0
-        L1 = L[c3 + _U1] + h * tb1
-        L2 = L[c3 + _U2] + h * tb2
+        L1 = L[c3 + U1] + h * tb1
+        L2 = L[c3 + U2] + h * tb2
         # free_rotation of an isotropic body: _isotropic_rotation, the series of cos_sinc
         iI = 1.0 / inertia[c3]
         w0 = L0 * iI
@@ -179,42 +171,42 @@ def _kick_drift_place_spheres(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, s
             p3 = q3
         p0, p1, p2, p3 = renormalised(p0, p1, p2, p3)
         # _place_clump: the world angular velocity R(q) L / I, 1/|ω|, the sphere at the clump's position
-        o0, o1, o2 = quat_rotate(p0, p1, p2, p3, L0 / inertia[c3], L1 / inertia[c3 + _U1], L2 / inertia[c3 + _U2])
+        o0, o1, o2 = quat_rotate(p0, p1, p2, p3, L0 / inertia[c3], L1 / inertia[c3 + U1], L2 / inertia[c3 + U2])
         oo = o0 * o0 + o1 * o1 + o2 * o2
         on = 1.0 / math.sqrt(oo)
         if not oo > 0.0:
             on = 0.0
         d0 = x0 - sx_build[c3]
-        d1 = x1 - sx_build[c3 + _U1]
-        d2 = x2 - sx_build[c3 + _U2]
+        d1 = x1 - sx_build[c3 + U1]
+        d2 = x2 - sx_build[c3 + U2]
         if small:
             v[c3] = v0
-            v[c3 + _U1] = v1
-            v[c3 + _U2] = v2
+            v[c3 + U1] = v1
+            v[c3 + U2] = v2
             x[c3] = x0
-            x[c3 + _U1] = x1
-            x[c3 + _U2] = x2
+            x[c3 + U1] = x1
+            x[c3 + U2] = x2
             q[c4] = p0
-            q[c4 + _U1] = p1
-            q[c4 + _U2] = p2
-            q[c4 + _U3] = p3
+            q[c4 + U1] = p1
+            q[c4 + U2] = p2
+            q[c4 + U3] = p3
             L[c3] = L0
-            L[c3 + _U1] = L1
-            L[c3 + _U2] = L2
+            L[c3 + U1] = L1
+            L[c3 + U2] = L2
             w[c3] = o0
-            w[c3 + _U1] = o1
-            w[c3 + _U2] = o2
+            w[c3 + U1] = o1
+            w[c3 + U2] = o2
             wn[c] = on
             sx[c3] = x0
-            sx[c3 + _U1] = x1
-            sx[c3 + _U2] = x2
+            sx[c3 + U1] = x1
+            sx[c3 + U2] = x2
             disp[c] = d0 * d0 + d1 * d1 + d2 * d2
             box[c6] = d0
-            box[c6 + _U1] = d1
-            box[c6 + _U2] = d2
-            box[c6 + _U3] = d0
-            box[c6 + _U4] = d1
-            box[c6 + _U5] = d2
+            box[c6 + U1] = d1
+            box[c6 + U2] = d2
+            box[c6 + U3] = d0
+            box[c6 + U4] = d1
+            box[c6 + U5] = d2
         else:
             disp[c] = -1.0
     return left
