@@ -288,6 +288,11 @@ def test_cli_distribution_unknown_key(cli, tmp_path):
     assert r.exit_code == 4 and "unknown key(s) colour" in r.stderr
 
 
+#: How far a regenerated sample may be from the committed one on another machine (see the test below).
+VERTEX_ATOL_MM = 5e-3
+NUMBER_RTOL = 1e-4
+
+
 def test_committed_samples_regenerate_byte_identically(tmp_path, monkeypatch):
     man = json.loads((SAMPLES / "manifest.json").read_text())
     assert len(man["pieces"]) >= 8 and man["synthetic"] is True
@@ -295,12 +300,16 @@ def test_committed_samples_regenerate_byte_identically(tmp_path, monkeypatch):
     assert total < 5e6
     monkeypatch.setenv("SOURCE_DATE_EPOCH", SAMPLES_EPOCH)
     make_population(man["n"], man["seed"], tmp_path, faces=man["faces_requested"], units=man["stl_units"])
-    # Same topology and the same vertices to 1e-4 mm; numbers to 1e-6 relative. Not byte for byte: a numpy/scipy
-    # update (2026-12) moved float32 vertices by one unit in the last place (3.8e-6 mm) and the last digits of
-    # fitted distribution parameters, and with them the STL hashes. Byte identity holds within one environment.
+    # Same topology and the same vertices to VERTEX_ATOL_MM; numbers to NUMBER_RTOL relative. Not byte for byte:
+    # a numpy/scipy update (2026-12) moved float32 vertices by one unit in the last place (3.8e-6 mm) and the
+    # last digits of fitted distribution parameters, and with them the STL hashes; another CPU (AVX-512 against
+    # the AVX2 machine that wrote the samples, 2026-12-24) moved the thick-end fit's loc by 35 % along the flat
+    # ridge of its likelihood (its mean by 1.2e-6, its sd by 1e-4 relative), the sampled thick ends by up to
+    # 1.1e-5 relative and the vertices by up to 1.1e-3 mm (1e-5 of a piece). Byte identity holds within one
+    # environment.
     for p in man["pieces"]:
         a, b = _stl(tmp_path / p["file"]), _stl(SAMPLES / p["file"])
-        assert a.shape == b.shape and np.allclose(a, b, rtol=0, atol=1e-4), p["file"]
+        assert a.shape == b.shape and np.allclose(a, b, rtol=0, atol=VERTEX_ATOL_MM), p["file"]
     _same_table(tmp_path / "manifest.csv", SAMPLES / "manifest.csv")
     fresh = json.loads((tmp_path / "manifest.json").read_text())
     assert len(fresh["pieces"]) == len(man["pieces"])
@@ -329,7 +338,7 @@ def _same_value(a, b, where: str) -> None:
         for x, y in zip(a, b):
             _same_value(x, y, where)
     elif isinstance(a, float) or isinstance(b, float):
-        assert math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-9), (where, a, b)
+        assert math.isclose(a, b, rel_tol=NUMBER_RTOL, abs_tol=1e-9), (where, a, b)
     else:
         assert a == b, (where, a, b)
 
@@ -343,6 +352,6 @@ def _same_table(pa, pb) -> None:
             if h == "sha256":
                 continue
             try:
-                assert math.isclose(float(x), float(y), rel_tol=1e-6), (h, x, y)
+                assert math.isclose(float(x), float(y), rel_tol=NUMBER_RTOL), (h, x, y)
             except ValueError:
                 assert x == y, (h, x, y)
