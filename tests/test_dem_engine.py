@@ -499,8 +499,11 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
     else:
         assert rows[0] > forces.PAIR_CHUNK
     s = sim.settings
+    # the pile has two particle materials (the tables gathered pair by pair), the hedgehog one (read once)
+    mat1 = int(forces.single_material(a["smat"]))
+    assert (mat1 < 0) == (scene == "pile")
     scalars = dict(dt=sim.dt, model=s.rolling_code, clip=s.clip_tension, epsd_damping=0.0, rolling_hist=False,
-                   alpha=0.0, vref=1.0, kappa=1.0)
+                   alpha=0.0, vref=1.0, kappa=1.0, mat1=mat1)
     flat = {"x": "sx", "v": "cvel", "w": "cw", "h": "ht", "pf": "pair_f", "ptj": "pair_tj"}
     written = ["ht", "pair_f", "pair_tj", "sf", "st", "esph"]
     start = {k: a[k].copy() for k in written}

@@ -224,10 +224,93 @@ PAIR_CHUNK = 256
 _UCHUNK = np.uint64(PAIR_CHUNK)
 
 
+@njit(**NJIT)
+def single_material(smat):
+    """The material of every sphere when they share one, else -1."""
+    for s in range(1, smat.shape[0]):
+        if smat[s] != smat[0]:
+            return -1
+    return smat[0] if smat.shape[0] else -1
+
+
+@njit(**NJIT, inline="always")
+def _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip, dt):
+    # pair p0 + k of sphere_pairs_chunk, with its material pair's E*, G*, β, μ_s and μ_r
+    p = p0 + k
+    p3 = p + p + p
+    i = rows[k]
+    j = pair_j[p]
+    i3 = uint64(i + i + i)
+    j3 = uint64(j + j + j)
+    dx = x[j3] - x[i3]
+    dy = x[j3 + U1] - x[i3 + U1]
+    dz = x[j3 + U2] - x[i3 + U2]
+    d2 = dx * dx + dy * dy + dz * dz
+    rsum = sr[i] + sr[j]
+    touch = d2 < rsum * rsum
+    d = math.sqrt(d2)
+    delta = rsum - d
+    inv = 1.0 / d
+    nx = dx * inv
+    ny = dy * inv
+    nz = dz * inv
+    ai = sr[i] - 0.5 * delta
+    aj = sr[j] - 0.5 * delta
+    # both spheres at their clumps' centres: v = v_i - v_j + (ai ω_i + aj ω_j) × n
+    g0 = ai * w[i3] + aj * w[j3]
+    g1 = ai * w[i3 + U1] + aj * w[j3 + U1]
+    g2 = ai * w[i3 + U2] + aj * w[j3 + U2]
+    v0 = v[i3] - v[j3] + (g1 * nz - g2 * ny)
+    v1 = v[i3 + U1] - v[j3 + U1] + (g2 * nx - g0 * nz)
+    v2 = v[i3 + U2] - v[j3 + U2] + (g0 * ny - g1 * nx)
+    Rs = sr[i] * sr[j] / rsum
+    ms = cmass[i] * cmass[j] / (cmass[i] + cmass[j])
+    fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
+        delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, Gs, b, mu, clip, dt,
+        h[p3], h[p3 + U1], h[p3 + U2])
+    if model == CDT:
+        ri0, ri1, ri2 = cdt_torque(mur, fne, ai, wn[i], w[i3], w[i3 + U1], w[i3 + U2])
+        rj0, rj1, rj2 = cdt_torque(mur, fne, aj, wn[j], w[j3], w[j3 + U1], w[j3 + U2])
+    else:
+        ri0, ri1, ri2, rj0, rj1, rj2, _m0, _m1, _m2 = rolling_torque(
+            CDT_LIGGGHTS, mur, fne, nx, ny, nz, w[i3], w[i3 + U1], w[i3 + U2], w[j3], w[j3 + U1], w[j3 + U2],
+            0.0, 0.0, Rs, 0.0, 0.0, 0.0, dt, 0.0, 0.0, 0.0)
+    e_r = 0.0
+    if mur > 0.0:
+        e_r = (ri0 * w[i3] + ri1 * w[i3 + U1] + ri2 * w[i3 + U2]
+               + rj0 * w[j3] + rj1 * w[j3 + U1] + rj2 * w[j3 + U2]) * dt
+    u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
+    t0 = u0 + ri0
+    t1 = u1 + ri1
+    t2 = u2 + ri2
+    u0, u1, u2 = lever_torque(aj, nx, ny, nz, fx, fy, fz)
+    u0 += rj0
+    u1 += rj1
+    u2 += rj2
+    if not touch:
+        # not touching: the contact (if any) ended, its history with it
+        h0 = h1 = h2 = fx = fy = fz = t0 = t1 = t2 = u0 = u1 = u2 = e_d = e_f = e_r = 0.0
+    h[p3] = h0
+    h[p3 + U1] = h1
+    h[p3 + U2] = h2
+    pf[p3] = fx
+    pf[p3 + U1] = fy
+    pf[p3 + U2] = fz
+    ptj[p3] = u0
+    ptj[p3 + U1] = u1
+    ptj[p3 + U2] = u2
+    buf[k] = t0
+    buf[_UCHUNK + k] = t1
+    buf[_UCHUNK + _UCHUNK + k] = t2
+    buf[U3 * _UCHUNK + k] = e_d
+    buf[U4 * _UCHUNK + k] = e_f
+    buf[U5 * _UCHUNK + k] = e_r
+
+
 @noalias
 @njit(**NJIT)
 def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star, G_star, beta, mu_s,
-                       mu_r, model, clip, dt):
+                       mu_r, mat1, model, clip, dt):
     """pair_forces' loop body for the pairs p0 .. p0 + n - 1 (uint64) of spheres that are their own clumps.
 
     Sphere i is clump i; ``rows[k]`` is the row of pair p0 + k; ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj``
@@ -237,87 +320,29 @@ def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf,
     (selects, not branches).  The same operations in the same order as :func:`pair_forces`: bit-identical
     forces.  Writes the pair's slots (h, pf, ptj) and, in ``buf``, column c of pair k at c PAIR_CHUNK + k:
     the torque on i (0-2) and the energies dissipated by damping, friction and rolling (3-5), for the row
-    sums.
+    sums.  ``mat1`` >= 0: every sphere is of that material (the tables' values are read once, not gathered
+    pair by pair); -1: they differ.
     """
-    for k in range(n):
-        p = p0 + k
-        p3 = p + p + p
-        i = rows[k]
-        j = pair_j[p]
-        i3 = uint64(i + i + i)
-        j3 = uint64(j + j + j)
-        dx = x[j3] - x[i3]
-        dy = x[j3 + U1] - x[i3 + U1]
-        dz = x[j3 + U2] - x[i3 + U2]
-        d2 = dx * dx + dy * dy + dz * dz
-        rsum = sr[i] + sr[j]
-        touch = d2 < rsum * rsum
-        d = math.sqrt(d2)
-        delta = rsum - d
-        inv = 1.0 / d
-        nx = dx * inv
-        ny = dy * inv
-        nz = dz * inv
-        ai = sr[i] - 0.5 * delta
-        aj = sr[j] - 0.5 * delta
-        # both spheres at their clumps' centres: v = v_i - v_j + (ai ω_i + aj ω_j) × n
-        g0 = ai * w[i3] + aj * w[j3]
-        g1 = ai * w[i3 + U1] + aj * w[j3 + U1]
-        g2 = ai * w[i3 + U2] + aj * w[j3 + U2]
-        v0 = v[i3] - v[j3] + (g1 * nz - g2 * ny)
-        v1 = v[i3 + U1] - v[j3 + U1] + (g2 * nx - g0 * nz)
-        v2 = v[i3 + U2] - v[j3 + U2] + (g0 * ny - g1 * nx)
-        Rs = sr[i] * sr[j] / rsum
-        ms = cmass[i] * cmass[j] / (cmass[i] + cmass[j])
-        mi = smat[i]
-        mj = smat[j]
-        Es = E_star[mi, mj]
-        fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
-            delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
-            h[p3], h[p3 + U1], h[p3 + U2])
-        mur = mu_r[mi, mj]
-        if model == CDT:
-            ri0, ri1, ri2 = cdt_torque(mur, fne, ai, wn[i], w[i3], w[i3 + U1], w[i3 + U2])
-            rj0, rj1, rj2 = cdt_torque(mur, fne, aj, wn[j], w[j3], w[j3 + U1], w[j3 + U2])
-        else:
-            ri0, ri1, ri2, rj0, rj1, rj2, _m0, _m1, _m2 = rolling_torque(
-                CDT_LIGGGHTS, mur, fne, nx, ny, nz, w[i3], w[i3 + U1], w[i3 + U2], w[j3], w[j3 + U1], w[j3 + U2],
-                0.0, 0.0, Rs, 0.0, 0.0, 0.0, dt, 0.0, 0.0, 0.0)
-        e_r = 0.0
-        if mur > 0.0:
-            e_r = (ri0 * w[i3] + ri1 * w[i3 + U1] + ri2 * w[i3 + U2]
-                   + rj0 * w[j3] + rj1 * w[j3 + U1] + rj2 * w[j3 + U2]) * dt
-        u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
-        t0 = u0 + ri0
-        t1 = u1 + ri1
-        t2 = u2 + ri2
-        u0, u1, u2 = lever_torque(aj, nx, ny, nz, fx, fy, fz)
-        u0 += rj0
-        u1 += rj1
-        u2 += rj2
-        if not touch:
-            # not touching: the contact (if any) ended, its history with it
-            h0 = h1 = h2 = fx = fy = fz = t0 = t1 = t2 = u0 = u1 = u2 = e_d = e_f = e_r = 0.0
-        h[p3] = h0
-        h[p3 + U1] = h1
-        h[p3 + U2] = h2
-        pf[p3] = fx
-        pf[p3 + U1] = fy
-        pf[p3 + U2] = fz
-        ptj[p3] = u0
-        ptj[p3 + U1] = u1
-        ptj[p3 + U2] = u2
-        buf[k] = t0
-        buf[_UCHUNK + k] = t1
-        buf[_UCHUNK + _UCHUNK + k] = t2
-        buf[U3 * _UCHUNK + k] = e_d
-        buf[U4 * _UCHUNK + k] = e_f
-        buf[U5 * _UCHUNK + k] = e_r
+    if mat1 >= 0:
+        Es = E_star[mat1, mat1]
+        Gs = G_star[mat1, mat1]
+        b = beta[mat1, mat1]
+        mu = mu_s[mat1, mat1]
+        mur = mu_r[mat1, mat1]
+        for k in range(n):
+            _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip,
+                         dt)
+    else:
+        for k in range(n):
+            mi = smat[rows[k]]
+            mj = smat[pair_j[p0 + k]]
+            _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star[mi, mj], G_star[mi, mj],
+                         beta[mi, mj], mu_s[mi, mj], mu_r[mi, mj], model, clip, dt)
 
 
 @njit(**NJIT_PARALLEL)
 def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf, ptj, sf, st, esph, E_star, G_star, beta,
-                        mu_s, mu_r, model, clip, dt, pbuf, ibuf):
+                        mu_s, mu_r, mat1, model, clip, dt, pbuf, ibuf):
     """:func:`pair_forces` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling) for a system whose clumps are all
     single spheres at their centres of mass (integrate.all_plain_spheres), bit-identical to it.
 
@@ -326,7 +351,7 @@ def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf,
     the scratch of each thread (numba.get_thread_id).  ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj`` are flat
     views (``reshape(-1)``, made by the caller: made here, LLVM loses track of which argument each view is
     and gives up the vectorisation) of ``sx``, ``cvel``, ``cw``, ``ht`` (three columns of ξ), ``pair_f`` and
-    ``pair_tj``.
+    ``pair_tj``.  ``mat1``: the one material of every sphere, or -1 (:func:`single_material`).
     """
     for blk in prange(ROW_BLOCKS):
         tid = 0 if _SERIAL else get_thread_id()
@@ -347,7 +372,7 @@ def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf,
                     fill += 1
                 rows[k] = fill
             sphere_pairs_chunk(uint64(p), uint64(n), rows, x, sr, smat, v, w, cwn, cmass, pair_j, h, pf, ptj, buf,
-                               E_star, G_star, beta, mu_s, mu_r, model, clip, dt)
+                               E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt)
             for k in range(n):
                 r = rows[k]
                 while i < r:

@@ -13,7 +13,7 @@ import types
 from numba import njit
 
 from gingercal.dem.kernels.contact_law import EPSD
-from gingercal.dem.kernels.forces import pair_forces, pair_forces_spheres, sphere_forces_kick
+from gingercal.dem.kernels.forces import pair_forces, pair_forces_spheres, single_material, sphere_forces_kick
 from gingercal.dem.kernels.integrate import (
     all_plain_spheres,
     kick_drift_place,
@@ -229,7 +229,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     # with the plain laws and constant-torque rolling the vectorised pair kernel
     spheres = all_plain_spheres(csph, cinertia)
     sphere_pairs = spheres and plain and model != EPSD and ht.shape[1] == 3
-    # its flat views (the arrays do not change within a call)
+    # its flat views (the arrays do not change within a call), and the spheres' one material if they share one
+    mat1 = single_material(smat)
     sx_f = sx.reshape(-1)
     cvel_f = cvel.reshape(-1)
     cw_f = cw.reshape(-1)
@@ -274,7 +275,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                 cdisp[c] = 0.0
         if sphere_pairs:
             pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, row_start, pair_j, ht_f, pair_f_f, pair_tj_f,
-                                sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip, dt, pbuf, ibuf)
+                                sf, st, esph, E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf, ibuf)
         if plain:
             if not sphere_pairs:
                 pair_forces_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
