@@ -53,7 +53,7 @@ def long_axis(cquat, c):
 
 @njit(**NJIT, inline="always")
 def _row_sums(i, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er):
-    # row i's force and torque on sphere i, its dissipated energies added
+    # sphere i's force and torque (from its row of pairs, or in total), its dissipated energies added
     sf[i, 0] = f0
     sf[i, 1] = f1
     sf[i, 2] = f2
@@ -613,15 +613,7 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
                 t0 += u0 + ri0
                 t1 += u1 + ri1
                 t2 += u2 + ri2
-            sf[s, 0] = f0
-            sf[s, 1] = f1
-            sf[s, 2] = f2
-            st[s, 0] = t0
-            st[s, 1] = t1
-            st[s, 2] = t2
-            esph[s, 0] += ed
-            esph[s, 1] += ef
-            esph[s, 2] += er
+            _row_sums(s, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
             esph[s, 3] += ew
 
             # gather onto the clump (what gather_kick did, in the same order)
