@@ -522,6 +522,99 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
             assert np.array_equal(got[k], plain[k]), k
 
 
+@pytest.mark.parametrize("model,clip", [("cdt", False), ("cdt_liggghts", False), ("cdt_liggghts", True)])
+def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(model, clip):
+    # single spheres with walls of planes and cylinders take forces.sphere_forces_kick_spheres (wall contacts in
+    # chunks computed branch-free, then each sphere's sums and half kick); on the same state it must give the
+    # bits of sphere_forces_kick_plain, with contacts on the floor and the cylinder (lifted and turned; the floor
+    # tilts: moving walls do work), and slots out of reach
+    import inspect
+
+    from gingercal.dem.kernels import forces, integrate, stepper
+    from gingercal.dem.kernels.wall_geometry import CYLINDER, PLANE
+
+    st, mats, _ = _single_sphere_pile()
+    walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=2,
+                   motion=Motion(angular_velocity=(0.3, 0.0, 0.0), pivot=(0.0, 0.0, 0.0))),
+             Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1, material=2,
+                      motion=Motion(velocity=(0.0, 0.0, 0.25), angular_velocity=(0.0, 0.0, 4.0)))]
+    sim = Simulation(st, mats, walls, EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model=model, clip_tension=clip))
+    sim.run(1200)
+    a = sim.a
+    assert integrate.all_plain_spheres(a["csph"], a["cinertia"]) and forces.planes_and_cylinders(a["wall_type"])
+    s = sim.settings
+    scalars = dict(dt=sim.dt, model=s.rolling_code, clip=s.clip_tension, epsd_damping=0.0, rolling_hist=False,
+                   alpha=0.0, vref=1.0, kappa=1.0, gx=0.0, gy=0.0, gz=-60.0)
+
+    def call(f, flat=()):
+        f(*[scalars[k] if k in scalars else a[flat[k]].reshape(-1) if k in flat else a[k]
+            for k in inspect.signature(f.py_func).parameters])
+
+    # the pair kernel's share of sf, st (what the wall kernels start from)
+    call(stepper.pair_forces_plain)
+    written = ["sf", "st", "esph", "wht", "cvel", "cL", "cforce", "ctorque"]
+    start = {k: a[k].copy() for k in written}
+    flat = {"x": "sx", "cpos": "cpos", "v": "cvel", "w": "cw", "h": "wht"}
+    results = []
+    for f in (stepper.sphere_forces_kick_plain, forces.sphere_forces_kick_spheres,
+              stepper.run_steps_serial.py_func.__globals__["sphere_forces_kick_spheres"]):
+        for k in written:
+            a[k][...] = start[k]
+        call(f, {} if f is stepper.sphere_forces_kick_plain else flat)
+        results.append({k: a[k].copy() for k in written})
+    # the contacts met: on the floor and the cylinder (its rim's geometry: the test below), and slots out of reach
+    nw = int(a["wall_start"][-1])
+    live = a["wact"][:nw] == 1
+    kind = a["wall_type"][a["wall_k"][:nw]]
+    assert (live & (kind == PLANE)).sum() > 10 and (live & (kind == CYLINDER)).sum() > 3 and (~live).sum() > 10
+    plain = results[0]
+    assert np.abs(plain["esph"][:, 3] - start["esph"][:, 3]).max() > 0  # work of the moving walls
+    for got in results[1:]:
+        for k in written:
+            assert np.array_equal(got[k], plain[k]), k
+
+
+def test_the_branch_free_plane_and_cylinder_geometry_gives_the_bits_of_closest():
+    # wall_geometry.plane_or_cylinder (the vectorised wall kernel's) against closest, the general kernel's, on
+    # points by a tilted plane and all round a cylinder: in the mantle, outside it, on the axis, beyond both ends
+    # by the rims
+    from numba import njit
+
+    from gingercal.dem.kernels.wall_geometry import CYLINDER, PLANE, closest, plane_or_cylinder
+    from gingercal.dem.walls import compile_walls
+
+    @njit(cache=False)
+    def both(kind, g, w, x, r, out):
+        for k in range(x.shape[0]):
+            h1, g1, a0, a1, a2, _f = closest(kind, g[w], x[k, 0], x[k, 1], x[k, 2], r[k], 0.0)
+            h2, g2, b0, b1, b2 = plane_or_cylinder(kind, g, w, x[k, 0], x[k, 1], x[k, 2], r[k])
+            out[k, 0] = h1
+            out[k, 1] = h2
+            out[k, 2] = g1 == g2 and a0 == b0 and a1 == b1 and a2 == b2
+
+    geom = compile_walls([Plane((0.01, -0.02, 0.003), (0.1, -0.2, 1.0)),
+                          Cylinder((0.001, 0.002, 0.05), (0.05, -0.1, 1.0), 0.03, 0.1)])
+    rng = np.random.default_rng(4)
+    n = 20000
+    r = rng.uniform(0.002, 0.006, n)
+    for w, kind in enumerate((PLANE, CYLINDER)):
+        assert geom["wall_type"][w] == kind
+        if kind == PLANE:
+            x = np.column_stack([rng.uniform(-0.05, 0.05, (n, 2)), rng.uniform(-0.01, 0.01, n)])
+        else:
+            rho = np.concatenate([rng.uniform(0.0, 0.04, n - 10), np.zeros(10)])
+            phi = rng.uniform(0.0, 2 * math.pi, n)
+            x = np.column_stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(-0.01, 0.11, n)])
+        out = np.zeros((n, 3), dtype=np.bool_)
+        both(kind, geom["wall_geom"], w, x, r, out)
+        assert np.array_equal(out[:, 0], out[:, 1])
+        assert out[:, 0].sum() > 1000 and out[out[:, 0], 2].all()
+        if kind == CYLINDER:
+            # contacts with the rims: centres beyond an end within r of it
+            s = (x - geom["wall_geom"][w, :3]) @ geom["wall_geom"][w, 3:6]
+            assert (out[:, 0] & (np.abs(s) > 0.05)).sum() > 50
+
+
 def test_a_single_sphere_off_its_centre_of_mass_keeps_the_general_path():
     st = spheres(np.array([[0.0, 0.0, 0.01], [0.02, 0.0, 0.01]]), 0.004, SOFT.density)
     st.sphere_offset[1] = (0.001, 0.0, 0.0)  # an eccentric sphere: its centre is not the clump's position

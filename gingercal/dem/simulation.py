@@ -12,7 +12,7 @@ import numpy as np
 
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
 from gingercal.dem.kernels.energy import elastic_energy
-from gingercal.dem.kernels.forces import PAIR_CHUNK
+from gingercal.dem.kernels.forces import PAIR_CHUNK, WALL_COLUMNS
 from gingercal.dem.kernels.stepper import GROW, NAN, OK, RUNAWAY, run_steps, run_steps_serial
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
 from gingercal.dem.settings import (
@@ -51,8 +51,8 @@ _WALL = ("wall_type", "wall_body", "wall_mat", "wall_geom", "body_rot", "body_pi
 _BROAD = ("cbr", "cid", "cgrid", "ccell_of", "ccell_start", "ccell_list", "ccell_xyz", "cc_start", "cc_list")
 #: The rebuild trigger: each clump's box of sphere displacements, its and its spheres' clearance to the walls.
 _TRIGGER = ("cbox", "cclear", "sclear")
-#: Scratch of the vectorised pair kernel, one row a thread (forces.pair_forces_spheres); made anew on restore
-#: (the thread count may differ), not in checkpoints.
+#: Scratch of the vectorised pair and wall kernels, one row a thread (forces.pair_forces_spheres,
+#: forces.sphere_forces_kick_spheres); made anew on restore (the thread count may differ), not in checkpoints.
 _SCRATCH = ("pbuf", "ibuf")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
@@ -337,7 +337,7 @@ class Simulation:
     def _scratch_arrays() -> dict[str, np.ndarray]:
         # one row for each thread Numba may run (numba.get_thread_id() < NUMBA_NUM_THREADS)
         t = max(1, int(numba.config.NUMBA_NUM_THREADS))
-        return {"pbuf": np.zeros((t, 6 * PAIR_CHUNK)), "ibuf": np.zeros((t, PAIR_CHUNK), dtype=np.int64)}
+        return {"pbuf": np.zeros((t, WALL_COLUMNS * PAIR_CHUNK)), "ibuf": np.zeros((t, PAIR_CHUNK), dtype=np.int64)}
 
     def _broad(self, n_spheres: int, n_clumps: int) -> bool:
         # whether the pair scan goes through the clumps' bounding spheres (EngineSettings.broad_phase)

@@ -26,10 +26,19 @@ from gingercal.dem.kernels.contact_law import (
     rolling_torque,
     with_cohesion,
 )
-from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5
+from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5, U6, U7, U8, U9
 from gingercal.dem.kernels.neighbours import ROW_BLOCKS, row_block
 from gingercal.dem.kernels.rotation import quat_rotate_inv
-from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE, closest, to_reference
+from gingercal.dem.kernels.wall_geometry import (
+    CYLINDER,
+    PLANE,
+    SPHERE,
+    TRIANGLE,
+    closest,
+    plane_or_cylinder,
+    to_reference,
+    to_world,
+)
 from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
 
 # False in the "plain" clones of the force kernels (stepper.py; a compile-time constant to Numba): the
@@ -397,14 +406,62 @@ def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf,
 
 
 @njit(**NJIT, inline="always")
+def _store_kick_spin(c, F0, F1, F2, T0, T1, T2, hdt, cmass, cquat, cforce, ctorque, cL):
+    # clump c's force and torque stored, its body-frame angular momentum kicked over hdt; returns hdt / m for
+    # the velocity's kick (which the callers write through their own view of the velocities)
+    cforce[c, 0] = F0
+    cforce[c, 1] = F1
+    cforce[c, 2] = F2
+    ctorque[c, 0] = T0
+    ctorque[c, 1] = T1
+    ctorque[c, 2] = T2
+    tb0, tb1, tb2 = quat_rotate_inv(cquat[c, 0], cquat[c, 1], cquat[c, 2], cquat[c, 3], T0, T1, T2)
+    cL[c, 0] += hdt * tb0
+    cL[c, 1] += hdt * tb1
+    cL[c, 2] += hdt * tb2
+    return hdt / cmass[c]
+
+
+@njit(**NJIT, inline="always")
+def _j_sums(s, sf, st, tstart, tlist, pair_f, pair_tj):
+    # sphere s's force and torque from its own row (sf, st) less the pairs where it is j, in slot order
+    f0 = sf[s, 0]
+    f1 = sf[s, 1]
+    f2 = sf[s, 2]
+    t0 = st[s, 0]
+    t1 = st[s, 1]
+    t2 = st[s, 2]
+    for q in range(tstart[s], tstart[s + 1]):
+        p = tlist[q]
+        f0 -= pair_f[p, 0]
+        f1 -= pair_f[p, 1]
+        f2 -= pair_f[p, 2]
+        t0 += pair_tj[p, 0]
+        t1 += pair_tj[p, 1]
+        t2 += pair_tj[p, 2]
+    return f0, f1, f2, t0, t1, t2
+
+
+@njit(**NJIT, inline="always")
+def _wall_point_velocity(b, c0, c1, c2, body_pivot, body_vel, body_omega):
+    # wall body b's angular velocity and the velocity of its point c (translation plus rotation about the pivot)
+    e0 = c0 - body_pivot[b, 0]
+    e1 = c1 - body_pivot[b, 1]
+    e2 = c2 - body_pivot[b, 2]
+    ww0 = body_omega[b, 0]
+    ww1 = body_omega[b, 1]
+    ww2 = body_omega[b, 2]
+    return (ww0, ww1, ww2, body_vel[b, 0] + ww1 * e2 - ww2 * e1, body_vel[b, 1] + ww2 * e0 - ww0 * e2,
+            body_vel[b, 2] + ww0 * e1 - ww1 * e0)
+
+
+@njit(**NJIT, inline="always")
 def wall_contact_geometry(w, x0, x1, x2, r, wall_type, wall_body, wall_geom, body_rot, body_pivot0, body_pivot):
     """(hit, gap, n_world (3), feature) of sphere (x, r) and wall element w in its current pose."""
     b = wall_body[w]
     y0, y1, y2 = to_reference(b, x0, x1, x2, body_rot, body_pivot0, body_pivot)
     hit, gap, m0, m1, m2, feat = closest(wall_type[w], wall_geom[w], y0, y1, y2, r, 0.0)
-    n0 = body_rot[b, 0, 0] * m0 + body_rot[b, 0, 1] * m1 + body_rot[b, 0, 2] * m2
-    n1 = body_rot[b, 1, 0] * m0 + body_rot[b, 1, 1] * m1 + body_rot[b, 1, 2] * m2
-    n2 = body_rot[b, 2, 0] * m0 + body_rot[b, 2, 1] * m1 + body_rot[b, 2, 2] * m2
+    n0, n1, n2 = to_world(b, m0, m1, m2, body_rot)
     return hit and gap < r, gap, n0, n1, n2, feat
 
 
@@ -469,20 +526,7 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
         F2 = cmass[cc] * gz
         T0 = T1 = T2 = 0.0
         for s in range(clump_start[cc], clump_start[cc + 1]):
-            f0 = sf[s, 0]
-            f1 = sf[s, 1]
-            f2 = sf[s, 2]
-            t0 = st[s, 0]
-            t1 = st[s, 1]
-            t2 = st[s, 2]
-            for q in range(tstart[s], tstart[s + 1]):
-                p = tlist[q]
-                f0 -= pair_f[p, 0]
-                f1 -= pair_f[p, 1]
-                f2 -= pair_f[p, 2]
-                t0 += pair_tj[p, 0]
-                t1 += pair_tj[p, 1]
-                t2 += pair_tj[p, 2]
+            f0, f1, f2, t0, t1, t2 = _j_sums(s, sf, st, tstart, tlist, pair_f, pair_tj)
             ed = ef = er = ew = 0.0
             c = sclump[s]
             r = sr[s]
@@ -544,15 +588,7 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
                 a0 = c0 - cpos[c, 0]
                 a1 = c1 - cpos[c, 1]
                 a2 = c2 - cpos[c, 2]
-                e0 = c0 - body_pivot[b, 0]
-                e1 = c1 - body_pivot[b, 1]
-                e2 = c2 - body_pivot[b, 2]
-                ww0 = body_omega[b, 0]
-                ww1 = body_omega[b, 1]
-                ww2 = body_omega[b, 2]
-                vw0 = body_vel[b, 0] + ww1 * e2 - ww2 * e1
-                vw1 = body_vel[b, 1] + ww2 * e0 - ww0 * e2
-                vw2 = body_vel[b, 2] + ww0 * e1 - ww1 * e0
+                ww0, ww1, ww2, vw0, vw1, vw2 = _wall_point_velocity(b, c0, c1, c2, body_pivot, body_vel, body_omega)
                 v0 = cvel[c, 0] + cw[c, 1] * a2 - cw[c, 2] * a1 - vw0
                 v1 = cvel[c, 1] + cw[c, 2] * a0 - cw[c, 0] * a2 - vw1
                 v2 = cvel[c, 2] + cw[c, 0] * a1 - cw[c, 1] * a0 - vw2
@@ -626,17 +662,194 @@ def sphere_forces_kick(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, c
             T0 += ga1 * f2 - ga2 * f1 + t0
             T1 += ga2 * f0 - ga0 * f2 + t1
             T2 += ga0 * f1 - ga1 * f0 + t2
-        cforce[cc, 0] = F0
-        cforce[cc, 1] = F1
-        cforce[cc, 2] = F2
-        ctorque[cc, 0] = T0
-        ctorque[cc, 1] = T1
-        ctorque[cc, 2] = T2
-        im = hdt / cmass[cc]
+        im = _store_kick_spin(cc, F0, F1, F2, T0, T1, T2, hdt, cmass, cquat, cforce, ctorque, cL)
         cvel[cc, 0] += im * F0
         cvel[cc, 1] += im * F1
         cvel[cc, 2] += im * F2
-        tb0, tb1, tb2 = quat_rotate_inv(cquat[cc, 0], cquat[cc, 1], cquat[cc, 2], cquat[cc, 3], T0, T1, T2)
-        cL[cc, 0] += hdt * tb0
-        cL[cc, 1] += hdt * tb1
-        cL[cc, 2] += hdt * tb2
+
+
+# -- the wall contacts, gather and half kick of a system of single spheres, vectorised -----------------------
+
+#: Columns of a wall-contact slot's results in a chunk of :func:`sphere_forces_kick_spheres` (PAIR_CHUNK slots a
+#: chunk, in the same per-thread scratch as the pairs'): force (0-2), torque about the sphere's centre (3-5),
+#: energy dissipated by damping (6) and friction (7), the rolling term (8) and the moving wall's work (9).
+WALL_COLUMNS = 10
+#: Blocks of spheres of sphere_forces_kick_spheres: fewer than the pair kernels' ROW_BLOCKS, so that a block's
+#: wall contacts fill the vectorised chunks
+WALL_BLOCKS = 8
+
+
+@njit(**NJIT, inline="always")
+def _sphere_wall(s, x, sr, smat, cpos, v, w, wn, cmass, wl, xi0, xi1, xi2, wall_type, wall_body, wall_mat, wall_geom,
+                 body_rot, body_pivot0, body_pivot, body_vel, body_omega, E_star, G_star, beta, mu_s, mu_r, model, clip,
+                 dt):
+    # pass 3 of sphere_forces_kick for a contact of sphere s (its own clump) with wall element wl, history ξ:
+    # (hit, force (3), torque about the centre (3), e_d, e_f, the rolling term, the wall's work, ξ updated (3));
+    # at most 30 arguments, or CPython passes them as *args, which Numba's inliner refuses
+    s3 = uint64(s + s + s)
+    r = sr[s]
+    b = wall_body[wl]
+    y0, y1, y2 = to_reference(b, x[s3], x[s3 + U1], x[s3 + U2], body_rot, body_pivot0, body_pivot)
+    hit, gap, m0, m1, m2 = plane_or_cylinder(wall_type[wl], wall_geom, wl, y0, y1, y2, r)
+    n0, n1, n2 = to_world(b, m0, m1, m2, body_rot)
+    hit = hit and gap < r
+    delta = r - gap
+    nx = -n0
+    ny = -n1
+    nz = -n2
+    ai = r - 0.5 * delta
+    c0 = x[s3] + ai * nx
+    c1 = x[s3 + U1] + ai * ny
+    c2 = x[s3 + U2] + ai * nz
+    a0 = c0 - cpos[s3]
+    a1 = c1 - cpos[s3 + U1]
+    a2 = c2 - cpos[s3 + U2]
+    ww0, ww1, ww2, vw0, vw1, vw2 = _wall_point_velocity(b, c0, c1, c2, body_pivot, body_vel, body_omega)
+    w0 = w[s3]
+    w1 = w[s3 + U1]
+    w2 = w[s3 + U2]
+    v0 = v[s3] + w1 * a2 - w2 * a1 - vw0
+    v1 = v[s3 + U1] + w2 * a0 - w0 * a2 - vw1
+    v2 = v[s3 + U2] + w0 * a1 - w1 * a0 - vw2
+    mi = smat[s]
+    mj = wall_mat[wl]
+    Es = E_star[mi, mj]
+    Rs = r
+    mur = mu_r[mi, mj]
+    fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
+        delta, nx, ny, nz, v0, v1, v2, Rs, cmass[s], Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
+        xi0, xi1, xi2)
+    if model == CDT:
+        ri0, ri1, ri2 = cdt_torque(mur, fne, ai, wn[s], w0, w1, w2)
+        wall_rot_work = 0.0
+    else:
+        ri0, ri1, ri2, _r0, _r1, _r2, _m0, _m1, _m2 = rolling_torque(
+            CDT_LIGGGHTS, mur, fne, nx, ny, nz, w0, w1, w2, ww0, ww1, ww2, 0.0, -1.0, Rs, 0.0, 0.0, 0.0, dt, 0.0,
+            0.0, 0.0)
+        wall_rot_work = ri0 * ww0 + ri1 * ww1 + ri2 * ww2
+    u0, u1, u2 = lever_torque(ai, nx, ny, nz, fx, fy, fz)
+    e_r = (ri0 * w0 + ri1 * w1 + ri2 * w2 - wall_rot_work) * dt
+    e_w = (fx * vw0 + fy * vw1 + fz * vw2 + wall_rot_work) * dt
+    return hit, fx, fy, fz, u0 + ri0, u1 + ri1, u2 + ri2, e_d, e_f, e_r, e_w, h0, h1, h2
+
+
+@noalias
+@njit(**NJIT)
+def sphere_walls_chunk(q0, n, rows, x, sr, smat, cpos, v, w, wn, cmass, wall_k, h, wact, wall_type, wall_body,
+                       wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, buf, E_star,
+                       G_star, beta, mu_s, mu_r, model, clip, dt):
+    """The wall contacts of sphere_forces_kick for the slots q0 .. q0 + n - 1 (uint64) of spheres that are their own
+    clumps, with no triangle among the walls; ``rows[k]`` is the sphere of slot q0 + k.
+
+    Written for the loop vectoriser as :func:`sphere_pairs_chunk` is: every slot is computed, selects instead of
+    branches; the same operations in the same order as :func:`sphere_forces_kick`.  Writes the slot's history
+    (``h``, the flat view of three columns of ξ), ``wact[q]`` (1 a contact this step, 0 not) and, in ``buf``, column
+    c of slot k at c PAIR_CHUNK + k (WALL_COLUMNS columns).
+    """
+    for k in range(n):
+        q = q0 + k
+        q3 = q + q + q
+        hit, fx, fy, fz, t0, t1, t2, e_d, e_f, e_r, e_w, h0, h1, h2 = _sphere_wall(
+            rows[k], x, sr, smat, cpos, v, w, wn, cmass, wall_k[q], h[q3], h[q3 + U1], h[q3 + U2], wall_type,
+            wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, E_star, G_star,
+            beta, mu_s, mu_r, model, clip, dt)
+        if not hit:
+            # out of reach: the contact (if any) ended, its history with it
+            h0 = h1 = h2 = 0.0
+        h[q3] = h0
+        h[q3 + U1] = h1
+        h[q3 + U2] = h2
+        wact[q] = 1 if hit else 0
+        buf[k] = fx
+        buf[_UCHUNK + k] = fy
+        buf[U2 * _UCHUNK + k] = fz
+        buf[U3 * _UCHUNK + k] = t0
+        buf[U4 * _UCHUNK + k] = t1
+        buf[U5 * _UCHUNK + k] = t2
+        buf[U6 * _UCHUNK + k] = e_d
+        buf[U7 * _UCHUNK + k] = e_f
+        buf[U8 * _UCHUNK + k] = e_r
+        buf[U9 * _UCHUNK + k] = e_w
+
+
+@njit(**NJIT)
+def planes_and_cylinders(wall_type):
+    """Whether every wall element is an infinite plane or a cylinder (the walls of sphere_walls_chunk)."""
+    for w in range(wall_type.shape[0]):
+        if wall_type[w] != PLANE and wall_type[w] != CYLINDER:
+            return False
+    return True
+
+
+@njit(**NJIT_PARALLEL)
+def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstart, tlist, pair_f, pair_tj, wall_start,
+                               wall_k, h, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
+                               body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model,
+                               clip, dt, cL, cforce, ctorque, gx, gy, gz, pbuf, ibuf):
+    """:func:`sphere_forces_kick` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling, no triangle walls) for a system
+    whose clumps are all single spheres at their centres of mass, bit-identical to it.
+
+    Each block of spheres goes through its wall-contact slots in chunks of PAIR_CHUNK (:func:`sphere_walls_chunk`,
+    vectorised) ahead of the spheres that own them; each sphere then adds, in the general kernel's order, the
+    pairs where it is j and its wall contacts, and is kicked.  ``x``, ``cpos``, ``v``, ``w``, ``h`` are flat views of
+    ``sx``, ``cpos``, ``cvel``, ``cw`` and ``wht`` (made by the caller, as for pair_forces_spheres); the kick writes
+    the velocities through ``v`` too (the arrays of a parallel region are marked noalias: not through a second
+    view of them).  ``pbuf`` (threads, WALL_COLUMNS PAIR_CHUNK), ``ibuf`` (threads, PAIR_CHUNK):
+    the threads' scratch.
+    """
+    hdt = 0.5 * dt
+    for blk in prange(WALL_BLOCKS):
+        tid = 0 if _SERIAL else get_thread_id()
+        buf = pbuf[tid]
+        rows = ibuf[tid]
+        s0 = row_block(tstart, blk, WALL_BLOCKS)
+        s1 = row_block(tstart, blk + 1, WALL_BLOCKS)
+        end = wall_start[s1]
+        # the chunk of slots in buf: cq .. cend - 1
+        cq = cend = wall_start[s0]
+        for s in range(s0, s1):
+            f0, f1, f2, t0, t1, t2 = _j_sums(s, sf, st, tstart, tlist, pair_f, pair_tj)
+            ed = ef = er = ew = 0.0
+            for q in range(wall_start[s], wall_start[s + 1]):
+                if q >= cend:
+                    n = min(PAIR_CHUNK, end - q)
+                    fill = s
+                    for k in range(n):
+                        while wall_start[fill + 1] <= q + k:
+                            fill += 1
+                        rows[k] = fill
+                    sphere_walls_chunk(uint64(q), uint64(n), rows, x, sr, smat, cpos, v, w, cwn, cmass, wall_k, h,
+                                       wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
+                                       body_pivot, body_vel, body_omega, buf, E_star, G_star, beta, mu_s, mu_r, model,
+                                       clip, dt)
+                    cq = q
+                    cend = q + n
+                if wact[q] == 0:
+                    continue
+                k = q - cq
+                f0 += buf[k]
+                f1 += buf[PAIR_CHUNK + k]
+                f2 += buf[2 * PAIR_CHUNK + k]
+                t0 += buf[3 * PAIR_CHUNK + k]
+                t1 += buf[4 * PAIR_CHUNK + k]
+                t2 += buf[5 * PAIR_CHUNK + k]
+                ed += buf[6 * PAIR_CHUNK + k]
+                ef += buf[7 * PAIR_CHUNK + k]
+                er -= buf[8 * PAIR_CHUNK + k]
+                ew += buf[9 * PAIR_CHUNK + k]
+            _row_sums(s, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
+            esph[s, 3] += ew
+            # sphere s is clump s: its gather and half kick as in sphere_forces_kick
+            ga0 = x[3 * s] - cpos[3 * s]
+            ga1 = x[3 * s + 1] - cpos[3 * s + 1]
+            ga2 = x[3 * s + 2] - cpos[3 * s + 2]
+            F0 = cmass[s] * gx + f0
+            F1 = cmass[s] * gy + f1
+            F2 = cmass[s] * gz + f2
+            T0 = 0.0 + (ga1 * f2 - ga2 * f1 + t0)
+            T1 = 0.0 + (ga2 * f0 - ga0 * f2 + t1)
+            T2 = 0.0 + (ga0 * f1 - ga1 * f0 + t2)
+            im = _store_kick_spin(s, F0, F1, F2, T0, T1, T2, hdt, cmass, cquat, cforce, ctorque, cL)
+            v[3 * s] += im * F0
+            v[3 * s + 1] += im * F1
+            v[3 * s + 2] += im * F2

@@ -13,7 +13,14 @@ import types
 from numba import njit
 
 from gingercal.dem.kernels.contact_law import EPSD
-from gingercal.dem.kernels.forces import pair_forces, pair_forces_spheres, single_material, sphere_forces_kick
+from gingercal.dem.kernels.forces import (
+    pair_forces,
+    pair_forces_spheres,
+    planes_and_cylinders,
+    single_material,
+    sphere_forces_kick,
+    sphere_forces_kick_spheres,
+)
 from gingercal.dem.kernels.integrate import (
     all_plain_spheres,
     kick_drift_place,
@@ -229,6 +236,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     # with the plain laws and constant-torque rolling the vectorised pair kernel
     spheres = all_plain_spheres(csph, cinertia)
     sphere_pairs = spheres and plain and model != EPSD and ht.shape[1] == 3
+    # and then, with walls of infinite planes and cylinders only, the vectorised wall contacts, gather and half kick
+    sphere_walls = sphere_pairs and wht.shape[1] == 3 and planes_and_cylinders(wall_type)
     # its flat views (the arrays do not change within a call), and the spheres' one material if they share one
     mat1 = single_material(smat)
     sx_f = sx.reshape(-1)
@@ -237,6 +246,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     ht_f = ht.reshape(-1)
     pair_f_f = pair_f.reshape(-1)
     pair_tj_f = pair_tj.reshape(-1)
+    cpos_f = cpos.reshape(-1)
+    wht_f = wht.reshape(-1)
     info[5] = 0
     prime = nsteps == 0
     if prime:
@@ -282,12 +293,19 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                   row_start, pair_j, ht, hr, pair_f, pair_tj, sf, st, esph, E_star, G_star, beta,
                                   mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
                                   alpha, vref, kappa)
-            sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, tstart,
-                                     tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type, wall_body,
-                                     wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf,
-                                     st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, model, clip,
-                                     epsd_damping, dt, rolling_hist, alpha, vref, kappa, clump_start, cL, cforce,
-                                     ctorque, g0, g1, g2)
+            if sphere_walls:
+                sphere_forces_kick_spheres(sx_f, sr, smat, cpos_f, cquat, cvel_f, cw_f, cwn, cmass, tstart, tlist, pair_f,
+                                           pair_tj, wall_start, wall_k, wht_f, wact, wall_type, wall_body, wall_mat,
+                                           wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st,
+                                           esph, E_star, G_star, beta, mu_s, mu_r, model, clip, dt, cL, cforce, ctorque,
+                                           g0, g1, g2, pbuf, ibuf)
+            else:
+                sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
+                                         tstart, tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type,
+                                         wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel,
+                                         body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion,
+                                         restitution, model, clip, epsd_damping, dt, rolling_hist, alpha, vref, kappa,
+                                         clump_start, cL, cforce, ctorque, g0, g1, g2)
         else:
             pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia, row_start, pair_j, ht,
                         hr, pair_f, pair_tj, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution,
@@ -356,6 +374,7 @@ run_steps_serial = _serial(run_steps, {
     "kick_drift_place": _serial(kick_drift_place),
     "kick_drift_place_spheres": _serial_noalias(kick_drift_place_spheres),
     "pair_forces_spheres": _serial_noalias(pair_forces_spheres),
+    "sphere_forces_kick_spheres": _serial_noalias(sphere_forces_kick_spheres),
     "place_spheres": _serial(place_spheres),
     "pair_forces": _serial(pair_forces),
     "sphere_forces_kick": _serial(sphere_forces_kick),

@@ -21,10 +21,9 @@ is True when gap < r + margin.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
+from gingercal.dem.kernels.fmath import fsqrt
 from gingercal.numba_config import NJIT
 
 PLANE, RECTANGLE, CYLINDER, TRIANGLE, SPHERE = 0, 1, 2, 3, 4
@@ -61,7 +60,7 @@ def _rectangle(g, x0, x1, x2, r, margin):
     v0 = x0 - q0
     v1 = x1 - q1
     v2 = x2 - q2
-    d = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    d = fsqrt(v0 * v0 + v1 * v1 + v2 * v2)
     return d < r + margin, d, v0 / d, v1 / d, v2 / d, feature
 
 
@@ -74,7 +73,7 @@ def _cylinder(g, x0, x1, x2, r, margin):
     r0 = dx0 - s * g[3]
     r1 = dx1 - s * g[4]
     r2 = dx2 - s * g[5]
-    rho = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    rho = fsqrt(r0 * r0 + r1 * r1 + r2 * r2)
     R = g[6]
     h = g[7]
     if rho <= 1e-300:
@@ -94,8 +93,42 @@ def _cylinder(g, x0, x1, x2, r, margin):
     v0 = x0 - q0
     v1 = x1 - q1
     v2 = x2 - q2
-    d = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    d = fsqrt(v0 * v0 + v1 * v1 + v2 * v2)
     return d < r + margin, d, v0 / d, v1 / d, v2 / d, 1
+
+
+@njit(**NJIT, inline="always")
+def plane_or_cylinder(kind, g, w, x0, x1, x2, r):
+    """:func:`closest` (margin 0) for element ``w`` of ``g`` (the (nw, 16) geometry rows) when it is a PLANE or a
+    CYLINDER, without branches (for the loop vectoriser): both are computed, as :func:`_plane` and :func:`_cylinder`
+    compute them, and the element's type picks one.  The feature is not returned (0 or 1 at a rim)."""
+    dx0 = x0 - g[w, 0]
+    dx1 = x1 - g[w, 1]
+    dx2 = x2 - g[w, 2]
+    u0 = g[w, 3]
+    u1 = g[w, 4]
+    u2 = g[w, 5]
+    # plane: signed distance along its normal u
+    d = dx0 * u0 + dx1 * u1 + dx2 * u2
+    # cylinder: the axial coordinate s = d and the radial vector
+    r0 = dx0 - d * u0
+    r1 = dx1 - d * u1
+    r2 = dx2 - d * u2
+    rho = fsqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    R = g[w, 6]
+    h = g[w, 7]
+    mantle = abs(d) <= h
+    se = h if d > 0 else -h
+    v0 = x0 - (g[w, 0] + se * u0 + R * r0 / rho)
+    v1 = x1 - (g[w, 1] + se * u1 + R * r1 / rho)
+    v2 = x2 - (g[w, 2] + se * u2 + R * r2 / rho)
+    dr = fsqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    gap = R - rho
+    if kind == PLANE:
+        return (d < r + 0.0) and (d > -r), d, u0, u1, u2
+    if mantle:
+        return rho > 1e-300 and rho < R and gap < r + 0.0, gap, -r0 / rho, -r1 / rho, -r2 / rho
+    return rho > 1e-300 and dr < r + 0.0, dr, v0 / dr, v1 / dr, v2 / dr
 
 
 @njit(**NJIT, inline="always")
@@ -146,13 +179,13 @@ def _triangle(g, x0, x1, x2, r, margin):
     v0 = x0 - qx
     v1 = x1 - qy
     v2 = x2 - qz
-    d = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    d = fsqrt(v0 * v0 + v1 * v1 + v2 * v2)
     if d < 1e-300:
         # centre on the triangle: use its face normal
         nx = aby * acz - abz * acy
         ny = abz * acx - abx * acz
         nz = abx * acy - aby * acx
-        nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+        nn = fsqrt(nx * nx + ny * ny + nz * nz)
         return True, 0.0, nx / nn, ny / nn, nz / nn, feature
     return d < r + margin, d, v0 / d, v1 / d, v2 / d, feature
 
@@ -162,7 +195,7 @@ def _sphere(g, x0, x1, x2, r, margin):
     v0 = x0 - g[0]
     v1 = x1 - g[1]
     v2 = x2 - g[2]
-    d = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    d = fsqrt(v0 * v0 + v1 * v1 + v2 * v2)
     if d < 1e-300:
         # concentric spheres: no normal (cannot happen for a sphere that came from outside)
         return False, 0.0, 0.0, 0.0, 1.0, 0
@@ -194,3 +227,11 @@ def to_reference(b, x0, x1, x2, body_rot, body_pivot0, body_pivot):
     return (body_rot[b, 0, 0] * d0 + body_rot[b, 1, 0] * d1 + body_rot[b, 2, 0] * d2 + body_pivot0[b, 0],
             body_rot[b, 0, 1] * d0 + body_rot[b, 1, 1] * d1 + body_rot[b, 2, 1] * d2 + body_pivot0[b, 1],
             body_rot[b, 0, 2] * d0 + body_rot[b, 1, 2] * d1 + body_rot[b, 2, 2] * d2 + body_pivot0[b, 2])
+
+
+@njit(**NJIT, inline="always")
+def to_world(b, m0, m1, m2, body_rot):
+    """A direction given in wall body b's reference frame, in the world: R_b m."""
+    return (body_rot[b, 0, 0] * m0 + body_rot[b, 0, 1] * m1 + body_rot[b, 0, 2] * m2,
+            body_rot[b, 1, 0] * m0 + body_rot[b, 1, 1] * m1 + body_rot[b, 1, 2] * m2,
+            body_rot[b, 2, 0] * m0 + body_rot[b, 2, 1] * m1 + body_rot[b, 2, 2] * m2)
