@@ -522,24 +522,26 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
             assert np.array_equal(got[k], plain[k]), k
 
 
+@pytest.mark.parametrize("scene", ["pile", "hedgehog"])
 @pytest.mark.parametrize("model,clip", [("cdt", False), ("cdt_liggghts", False), ("cdt_liggghts", True)])
-def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(model, clip):
-    # single spheres with walls of planes and cylinders take forces.sphere_forces_kick_spheres (wall contacts in
-    # chunks computed branch-free, then each sphere's sums and half kick); on the same state it must give the
-    # bits of sphere_forces_kick_plain, with contacts on the floor and the cylinder (lifted and turned; the floor
-    # tilts: moving walls do work), and slots out of reach
+def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(scene, model, clip):
+    # single spheres with walls of planes and cylinders (or none) take forces.sphere_forces_kick_spheres (wall
+    # contacts in chunks computed branch-free, then each sphere's sums and half kick); on the same state it must
+    # give the bits of sphere_forces_kick_plain: the pile with contacts on the floor and the cylinder (lifted and
+    # turned; the floor tilts: moving walls do work) and slots out of reach, the hedgehog without walls
     import inspect
 
     from gingercal.dem.kernels import forces, integrate, stepper
     from gingercal.dem.kernels.wall_geometry import CYLINDER, PLANE
 
-    st, mats, _ = _single_sphere_pile()
-    walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=2,
-                   motion=Motion(angular_velocity=(0.3, 0.0, 0.0), pivot=(0.0, 0.0, 0.0))),
-             Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1, material=2,
-                      motion=Motion(velocity=(0.0, 0.0, 0.25), angular_velocity=(0.0, 0.0, 4.0)))]
+    st, mats, walls = _single_sphere_pile() if scene == "pile" else _hedgehog()
+    if scene == "pile":
+        walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=2,
+                       motion=Motion(angular_velocity=(0.3, 0.0, 0.0), pivot=(0.0, 0.0, 0.0))),
+                 Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1, material=2,
+                          motion=Motion(velocity=(0.0, 0.0, 0.25), angular_velocity=(0.0, 0.0, 4.0)))]
     sim = Simulation(st, mats, walls, EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model=model, clip_tension=clip))
-    sim.run(1200)
+    sim.run(1200 if scene == "pile" else 3)
     a = sim.a
     assert integrate.all_plain_spheres(a["csph"], a["cinertia"]) and forces.planes_and_cylinders(a["wall_type"])
     s = sim.settings
@@ -563,12 +565,15 @@ def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(mod
         call(f, {} if f is stepper.sphere_forces_kick_plain else flat)
         results.append({k: a[k].copy() for k in written})
     # the contacts met: on the floor and the cylinder (its rim's geometry: the test below), and slots out of reach
-    nw = int(a["wall_start"][-1])
-    live = a["wact"][:nw] == 1
-    kind = a["wall_type"][a["wall_k"][:nw]]
-    assert (live & (kind == PLANE)).sum() > 10 and (live & (kind == CYLINDER)).sum() > 3 and (~live).sum() > 10
     plain = results[0]
-    assert np.abs(plain["esph"][:, 3] - start["esph"][:, 3]).max() > 0  # work of the moving walls
+    if scene == "pile":
+        nw = int(a["wall_start"][-1])
+        live = a["wact"][:nw] == 1
+        kind = a["wall_type"][a["wall_k"][:nw]]
+        assert (live & (kind == PLANE)).sum() > 10 and (live & (kind == CYLINDER)).sum() > 3 and (~live).sum() > 10
+        assert np.abs(plain["esph"][:, 3] - start["esph"][:, 3]).max() > 0  # work of the moving walls
+    else:
+        assert a["wall_type"].shape[0] == 0 and sim.contact_count() > 100
     for got in results[1:]:
         for k in written:
             assert np.array_equal(got[k], plain[k]), k
