@@ -714,7 +714,7 @@ def _sphere_wall(s, x, sr, smat, cpos, v, w, wn, cmass, wl, xi0, xi1, xi2, wall_
     mi = smat[s]
     mj = wall_mat[wl]
     Es = E_star[mi, mj]
-    Rs = r
+    Rs = r  # R* = r at a plane or a cylinder, and the rolling radius
     mur = mu_r[mi, mj]
     fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
         delta, nx, ny, nz, v0, v1, v2, Rs, cmass[s], Es, G_star[mi, mj], beta[mi, mj], mu_s[mi, mj], clip, dt,
@@ -739,7 +739,7 @@ def sphere_walls_chunk(q0, n, rows, x, sr, smat, cpos, v, w, wn, cmass, wall_k, 
                        wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, buf, E_star,
                        G_star, beta, mu_s, mu_r, model, clip, dt):
     """The wall contacts of sphere_forces_kick for the slots q0 .. q0 + n - 1 (uint64) of spheres that are their own
-    clumps, with no triangle among the walls; ``rows[k]`` is the sphere of slot q0 + k.
+    clumps, every wall element an infinite plane or a cylinder; ``rows[k]`` is the sphere of slot q0 + k.
 
     Written for the loop vectoriser as :func:`sphere_pairs_chunk` is: every slot is computed, selects instead of
     branches; the same operations in the same order as :func:`sphere_forces_kick`.  Writes the slot's history
@@ -786,8 +786,9 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
                                wall_k, h, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
                                body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model,
                                clip, dt, cL, cforce, ctorque, gx, gy, gz, pbuf, ibuf):
-    """:func:`sphere_forces_kick` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling, no triangle walls) for a system
-    whose clumps are all single spheres at their centres of mass, bit-identical to it.
+    """:func:`sphere_forces_kick` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling, walls of infinite planes and
+    cylinders only: :func:`planes_and_cylinders`) for a system whose clumps are all single spheres at their centres of
+    mass, bit-identical to it.
 
     Each block of spheres goes through its wall-contact slots in chunks of PAIR_CHUNK (:func:`sphere_walls_chunk`,
     vectorised) ahead of the spheres that own them; each sphere then adds, in the general kernel's order, the
