@@ -356,8 +356,9 @@ def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf,
     single spheres at their centres of mass (integrate.all_plain_spheres), bit-identical to it.
 
     Each block of rows goes in chunks of PAIR_CHUNK pairs through :func:`sphere_pairs_chunk`, written for
-    LLVM's loop vectoriser, then its rows are summed in the order of pair_forces.  ``pbuf`` (threads, 6 PAIR_CHUNK) float64 and ``ibuf`` (threads, PAIR_CHUNK) int64 are
-    the scratch of each thread (numba.get_thread_id).  ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj`` are flat
+    LLVM's loop vectoriser, then its rows are summed in the order of pair_forces.  ``pbuf`` (threads, at least
+    6 PAIR_CHUNK; WALL_COLUMNS PAIR_CHUNK, shared with sphere_forces_kick_spheres) float64 and ``ibuf`` (threads,
+    PAIR_CHUNK) int64 are the scratch of each thread (numba.get_thread_id).  ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj`` are flat
     views (``reshape(-1)``, made by the caller: made here, LLVM loses track of which argument each view is
     and gives up the vectorisation) of ``sx``, ``cvel``, ``cw``, ``ht`` (three columns of ξ), ``pair_f`` and
     ``pair_tj``.  ``mat1``: the one material of every sphere, or -1 (:func:`single_material`).
