@@ -179,36 +179,50 @@ def _kick_drift_place_spheres(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, s
         d0 = x0 - sx_build[c3]
         d1 = x1 - sx_build[c3 + U1]
         d2 = x2 - sx_build[c3 + U2]
-        if small:
-            v[c3] = v0
-            v[c3 + U1] = v1
-            v[c3 + U2] = v2
-            x[c3] = x0
-            x[c3 + U1] = x1
-            x[c3 + U2] = x2
-            q[c4] = p0
-            q[c4 + U1] = p1
-            q[c4 + U2] = p2
-            q[c4 + U3] = p3
-            L[c3] = L0
-            L[c3 + U1] = L1
-            L[c3 + U2] = L2
-            w[c3] = o0
-            w[c3 + U1] = o1
-            w[c3 + U2] = o2
-            wn[c] = on
-            sx[c3] = x0
-            sx[c3 + U1] = x1
-            sx[c3 + U2] = x2
-            disp[c] = d0 * d0 + d1 * d1 + d2 * d2
-            box[c6] = d0
-            box[c6 + U1] = d1
-            box[c6 + U2] = d2
-            box[c6 + U3] = d0
-            box[c6 + U4] = d1
-            box[c6 + U5] = d2
-        else:
-            disp[c] = -1.0
+        # every slot is stored, a clump that is not small keeping its state (v, x, q, L: selects, no branch, so
+        # that the stores stay whole vectors; stored under a mask they were scatters, ~half the loop's time here)
+        # and disp = -1; its w, wn, sx and box are written by the general code after this loop, which reads none
+        if not small:
+            v0 = v[c3]
+            v1 = v[c3 + U1]
+            v2 = v[c3 + U2]
+            x0 = x[c3]
+            x1 = x[c3 + U1]
+            x2 = x[c3 + U2]
+            p0 = q0
+            p1 = q1
+            p2 = q2
+            p3 = q3
+            L0 = L[c3]
+            L1 = L[c3 + U1]
+            L2 = L[c3 + U2]
+        v[c3] = v0
+        v[c3 + U1] = v1
+        v[c3 + U2] = v2
+        x[c3] = x0
+        x[c3 + U1] = x1
+        x[c3 + U2] = x2
+        q[c4] = p0
+        q[c4 + U1] = p1
+        q[c4 + U2] = p2
+        q[c4 + U3] = p3
+        L[c3] = L0
+        L[c3 + U1] = L1
+        L[c3 + U2] = L2
+        w[c3] = o0
+        w[c3 + U1] = o1
+        w[c3 + U2] = o2
+        wn[c] = on
+        sx[c3] = x0
+        sx[c3 + U1] = x1
+        sx[c3 + U2] = x2
+        disp[c] = d0 * d0 + d1 * d1 + d2 * d2 if small else -1.0
+        box[c6] = d0
+        box[c6 + U1] = d1
+        box[c6 + U2] = d2
+        box[c6 + U3] = d0
+        box[c6 + U4] = d1
+        box[c6 + U5] = d2
     return left
 
 
