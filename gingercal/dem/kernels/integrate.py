@@ -129,9 +129,10 @@ def _kick_drift_place_spheres(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, s
     # _kick_drift_place_clump for the clumps lo..hi-1 (uint64) of one isotropic sphere at its centre of mass, on
     # flat views (x[3 c + k], q[4 c + k], box[6 c + k]), written to vectorise: no branch but selects, the
     # rotation angle's Taylor series only (cos_sinc's branch for |x| < SMALL_ANGLE).  A clump whose half angle
-    # is not small is left as it was, with disp[c] = -1: kick_drift_place_spheres then steps it with the
-    # general code.  The same operations in the same order as the general code: bit-identical results.
-    # Returns the number of clumps left.
+    # is not small keeps its v, x, q and L, with disp[c] = -1 (its w, wn, sx and box are overwritten):
+    # kick_drift_place_spheres then steps it with the general code, which writes those four and reads none.
+    # The same operations in the same order as the general code: bit-identical results.  Returns the number of
+    # clumps left.
     h = 0.5 * dt
     left = 0
     for c in range(lo, hi):
