@@ -169,18 +169,10 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                     continue
                 row = nx * (a1 + ny * a2)
                 for q in range(cell_start[row + lo0], cell_start[row + hi0 + 1]):
-                    # without a branch on the candidate (half of them below jlo, a quarter of the rest taken:
-                    # both mispredicted): every candidate is stored at the row's next slot while it fits, and
-                    # counted if taken, so a slot below the final count holds the candidate taken there
                     j = cell_list[q]
-                    dx = x[j, 0] - xi0
-                    dy = x[j, 1] - xi1
-                    dz = x[j, 2] - xi2
-                    cut = ri + r[j] + skin
-                    hit = (dx * dx + dy * dy + dz * dz < cut * cut) & (j >= jlo)
-                    if base + k < lim:
-                        pair_j[base + k] = j
-                    k += 1 if hit else 0
+                    if j < jlo:
+                        continue
+                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
         return k
     # hashed grid: bucket by bucket, each scanned from its end down to jlo
     for d2 in range(-1, 2):
