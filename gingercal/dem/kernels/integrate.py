@@ -180,9 +180,8 @@ def _kick_drift_place_spheres(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, s
         d0 = x0 - sx_build[c3]
         d1 = x1 - sx_build[c3 + U1]
         d2 = x2 - sx_build[c3 + U2]
-        # every slot is stored, a clump that is not small keeping its state (v, x, q, L: selects, no branch, so
-        # that the stores stay whole vectors; stored under a mask they were scatters, ~half the loop's time here)
-        # and disp = -1; its w, wn, sx and box are written by the general code after this loop, which reads none
+        # every slot is stored (selects, no branch), so that the stores stay whole vectors: stored under the mask
+        # they were AVX-512 scatters, and the loop took 1.2-1.5x its time now (docs/engine.md, session 23)
         if not small:
             v0 = v[c3]
             v1 = v[c3 + U1]
