@@ -556,7 +556,8 @@ def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(sce
     call(stepper.pair_forces_plain)
     written = ["sf", "st", "esph", "wht", "cvel", "cL", "cforce", "ctorque"]
     start = {k: a[k].copy() for k in written}
-    flat = {"x": "sx", "cpos": "cpos", "v": "cvel", "w": "cw", "h": "wht"}
+    flat = {"x": "sx", "cpos": "cpos", "cquat": "cquat", "v": "cvel", "w": "cw", "h": "wht", "cL": "cL",
+            "cforce": "cforce", "ctorque": "ctorque"}
     results = []
     for f in (stepper.sphere_forces_kick_plain, forces.sphere_forces_kick_spheres,
               stepper.run_steps_serial.py_func.__globals__["sphere_forces_kick_spheres"]):

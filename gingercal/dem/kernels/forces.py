@@ -773,6 +773,53 @@ def sphere_walls_chunk(q0, n, rows, x, sr, smat, cpos, v, w, wn, cmass, wall_k, 
         buf[U9 * _UCHUNK + k] = e_w
 
 
+@noalias
+@njit(**NJIT)
+def kick_spheres(s0, s1, x, cpos, cquat, v, cmass, cL, cforce, ctorque, hdt, gx, gy, gz):
+    """The gather and half kick of sphere_forces_kick_spheres for the spheres s0 .. s1 - 1 (uint64), each its own
+    clump, bit-identical to sphere_forces_kick's (the same operations in the same order).
+
+    ``cforce``, ``ctorque`` hold each sphere's sums of its contacts' forces and torques (about its centre) on entry,
+    and its total force (gravity added) and torque about its clump's centre of mass on return; ``cL`` (body frame)
+    and ``v`` are kicked over ``hdt``.  Every array but ``cmass`` is a flat view (x[3 s + k], cquat[4 s + k]), so
+    that LLVM vectorises the loop (numba_config, "vectorised kernels"): scalar, as it was in the sphere loop of
+    sphere_forces_kick_spheres, it cost that kernel ~15 % of its time (a settled S2 pile of 2000 spheres).
+    """
+    for s in range(s0, s1):
+        s3 = s + s + s
+        s4 = s3 + s
+        f0 = cforce[s3]
+        f1 = cforce[s3 + U1]
+        f2 = cforce[s3 + U2]
+        t0 = ctorque[s3]
+        t1 = ctorque[s3 + U1]
+        t2 = ctorque[s3 + U2]
+        ga0 = x[s3] - cpos[s3]
+        ga1 = x[s3 + U1] - cpos[s3 + U1]
+        ga2 = x[s3 + U2] - cpos[s3 + U2]
+        F0 = cmass[s] * gx + f0
+        F1 = cmass[s] * gy + f1
+        F2 = cmass[s] * gz + f2
+        T0 = 0.0 + (ga1 * f2 - ga2 * f1 + t0)
+        T1 = 0.0 + (ga2 * f0 - ga0 * f2 + t1)
+        T2 = 0.0 + (ga0 * f1 - ga1 * f0 + t2)
+        cforce[s3] = F0
+        cforce[s3 + U1] = F1
+        cforce[s3 + U2] = F2
+        ctorque[s3] = T0
+        ctorque[s3 + U1] = T1
+        ctorque[s3 + U2] = T2
+        # as _store_kick_spin
+        tb0, tb1, tb2 = quat_rotate_inv(cquat[s4], cquat[s4 + U1], cquat[s4 + U2], cquat[s4 + U3], T0, T1, T2)
+        cL[s3] += hdt * tb0
+        cL[s3 + U1] += hdt * tb1
+        cL[s3 + U2] += hdt * tb2
+        im = hdt / cmass[s]
+        v[s3] += im * F0
+        v[s3 + U1] += im * F1
+        v[s3 + U2] += im * F2
+
+
 @njit(**NJIT)
 def planes_and_cylinders(wall_type):
     """Whether every wall element is an infinite plane or a cylinder (the walls of sphere_walls_chunk)."""
@@ -793,10 +840,11 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
 
     Each block of spheres goes through its wall-contact slots in chunks of PAIR_CHUNK (:func:`sphere_walls_chunk`,
     vectorised) ahead of the spheres that own them; each sphere then adds, in the general kernel's order, the
-    pairs where it is j and its wall contacts, and is kicked.  ``x``, ``cpos``, ``v``, ``w``, ``h`` are flat views of
-    ``sx``, ``cpos``, ``cvel``, ``cw`` and ``wht`` (made by the caller, as for pair_forces_spheres); the kick writes
-    the velocities through ``v`` too (the arrays of a parallel region are marked noalias: not through a second
-    view of them).  ``pbuf`` (threads, WALL_COLUMNS PAIR_CHUNK), ``ibuf`` (threads, PAIR_CHUNK):
+    pairs where it is j and its wall contacts, and the block's spheres are kicked (:func:`kick_spheres`, vectorised).
+    ``x``, ``cpos``, ``cquat``, ``v``, ``w``, ``h``, ``cL``, ``cforce``, ``ctorque`` are flat views of ``sx``,
+    ``cpos``, ``cquat``, ``cvel``, ``cw``, ``wht``, ``cL``, ``cforce`` and ``ctorque`` (made by the caller, as for
+    pair_forces_spheres); the kick writes the velocities through ``v`` too (the arrays of a parallel region are
+    marked noalias: not through a second view of them).  ``pbuf`` (threads, WALL_COLUMNS PAIR_CHUNK), ``ibuf`` (threads, PAIR_CHUNK):
     the threads' scratch.
     """
     hdt = 0.5 * dt
@@ -841,17 +889,11 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
                 ew += buf[9 * PAIR_CHUNK + k]
             _row_sums(s, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
             esph[s, 3] += ew
-            # sphere s is clump s: its gather and half kick as in sphere_forces_kick
-            ga0 = x[3 * s] - cpos[3 * s]
-            ga1 = x[3 * s + 1] - cpos[3 * s + 1]
-            ga2 = x[3 * s + 2] - cpos[3 * s + 2]
-            F0 = cmass[s] * gx + f0
-            F1 = cmass[s] * gy + f1
-            F2 = cmass[s] * gz + f2
-            T0 = 0.0 + (ga1 * f2 - ga2 * f1 + t0)
-            T1 = 0.0 + (ga2 * f0 - ga0 * f2 + t1)
-            T2 = 0.0 + (ga0 * f1 - ga1 * f0 + t2)
-            im = _store_kick_spin(s, F0, F1, F2, T0, T1, T2, hdt, cmass, cquat, cforce, ctorque, cL)
-            v[3 * s] += im * F0
-            v[3 * s + 1] += im * F1
-            v[3 * s + 2] += im * F2
+            # the contact sums, for kick_spheres
+            cforce[3 * s] = f0
+            cforce[3 * s + 1] = f1
+            cforce[3 * s + 2] = f2
+            ctorque[3 * s] = t0
+            ctorque[3 * s + 1] = t1
+            ctorque[3 * s + 2] = t2
+        kick_spheres(uint64(s0), uint64(s1), x, cpos, cquat, v, cmass, cL, cforce, ctorque, hdt, gx, gy, gz)

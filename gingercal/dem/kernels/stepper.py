@@ -248,6 +248,10 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     pair_tj_f = pair_tj.reshape(-1)
     cpos_f = cpos.reshape(-1)
     wht_f = wht.reshape(-1)
+    cquat_f = cquat.reshape(-1)
+    cL_f = cL.reshape(-1)
+    cforce_f = cforce.reshape(-1)
+    ctorque_f = ctorque.reshape(-1)
     info[5] = 0
     prime = nsteps == 0
     if prime:
@@ -294,11 +298,11 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                   mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
                                   alpha, vref, kappa)
             if sphere_walls:
-                sphere_forces_kick_spheres(sx_f, sr, smat, cpos_f, cquat, cvel_f, cw_f, cwn, cmass, tstart, tlist, pair_f,
-                                           pair_tj, wall_start, wall_k, wht_f, wact, wall_type, wall_body, wall_mat,
-                                           wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega, sf, st,
-                                           esph, E_star, G_star, beta, mu_s, mu_r, model, clip, dt, cL, cforce, ctorque,
-                                           g0, g1, g2, pbuf, ibuf)
+                sphere_forces_kick_spheres(sx_f, sr, smat, cpos_f, cquat_f, cvel_f, cw_f, cwn, cmass, tstart, tlist,
+                                           pair_f, pair_tj, wall_start, wall_k, wht_f, wact, wall_type, wall_body,
+                                           wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega,
+                                           sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip, dt, cL_f,
+                                           cforce_f, ctorque_f, g0, g1, g2, pbuf, ibuf)
             else:
                 sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
                                          tstart, tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type,
