@@ -41,8 +41,8 @@ CHECKPOINT_VERSION = 1
 _CLUMP = ("cpos", "cquat", "cvel", "cL", "cmass", "cinertia", "cforce", "ctorque", "cw", "cdisp", "clump_start", "cwn",
           "csph")
 _SPHERE = ("sclump", "soffset", "sr", "smat", "sx", "sx_build", "sf", "st", "esph")
-_NEIGH = ("grid", "cell_of", "cell_start", "cell_list", "cell_xyz", "counts", "row_start", "pair_j", "ht", "hr", "pair_f",
-          "pair_tj", "old_start", "old_j", "old_ht", "old_hr", "tcount", "tstart", "tlist")
+_NEIGH = ("grid", "cell_of", "cell_start", "cell_list", "cell_xyz", "counts", "row_start", "pair_j", "pair_i", "ht",
+          "hr", "pair_f", "pair_tj", "old_start", "old_j", "old_ht", "old_hr", "tcount", "tstart", "tlist")
 _WALL = ("wall_type", "wall_body", "wall_mat", "wall_geom", "body_rot", "body_pivot0", "body_pivot", "body_vel",
          "body_omega", "build_rot", "build_pivot", "reach", "wcounts", "wall_start", "wall_k", "wht", "whr",
          "old_wstart", "old_wk", "old_wht", "old_whr", "wact", "wscratch", "wplain", "wsph", "wsph_x", "wgrid",
@@ -156,6 +156,8 @@ class Simulation:
                 t = np.zeros(slots, dtype=np.int32)
                 t[: self.a["tlist"].shape[0]] = self.a["tlist"]
                 self.a["tlist"] = t
+            if "pair_i" not in self.a:  # a checkpoint from before the pairs' row index (the stepping loop writes it)
+                self.a["pair_i"] = np.zeros(self.a["pair_j"].shape[0], dtype=np.int32)
             if "wscratch" not in self.a:  # a checkpoint from before the one-pass wall scan
                 self.a["wscratch"] = np.zeros(self._arena_slots(self.a["wall_k"].shape[0], m), dtype=np.int32)
             if "csph" not in self.a:  # a checkpoint from before the sphere path
@@ -386,9 +388,10 @@ class Simulation:
         # Growth keeps the live part of the current lists (the rebuild reads them as the old lists).
         # tlist (the transposed index) is also the parallel rebuild's scratch (_arena_slots)
         arena = Simulation._arena_slots(cap, a["sr"].shape[0])
-        new = {"pair_j": np.zeros(cap, dtype=np.int32), "ht": np.zeros((cap, hist_w)), "pair_f": np.zeros((cap, 3)),
-               "pair_tj": np.zeros((cap, 3)), "old_j": np.zeros(cap, dtype=np.int32),
-               "old_ht": np.zeros((cap, hist_w)),
+        # pair_i: the row of each pair (written by the stepping loop, neighbours.row_owners)
+        new = {"pair_j": np.zeros(cap, dtype=np.int32), "pair_i": np.zeros(cap, dtype=np.int32),
+               "ht": np.zeros((cap, hist_w)), "pair_f": np.zeros((cap, 3)), "pair_tj": np.zeros((cap, 3)),
+               "old_j": np.zeros(cap, dtype=np.int32), "old_ht": np.zeros((cap, hist_w)),
                "tlist": np.zeros(arena, dtype=np.int32),
                "hr": np.zeros((cap if rolling_hist else 1, 3)), "old_hr": np.zeros((cap if rolling_hist else 1, 3))}
         if keep:

@@ -227,8 +227,8 @@ def pair_forces(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, c
 
 # -- the pair forces of a system of single spheres, vectorised ---------------------------------------------
 
-#: Pairs a chunk of :func:`pair_forces_spheres` (its per-thread scratch: PAIR_CHUNK partner rows and six
-#: columns of torque on i and energies).
+#: Pairs a chunk of :func:`pair_forces_spheres` (its per-thread scratch: six columns of PAIR_CHUNK, the torque on i
+#: and the energies).
 PAIR_CHUNK = 256
 _UCHUNK = np.uint64(PAIR_CHUNK)
 
@@ -243,11 +243,11 @@ def single_material(smat):
 
 
 @njit(**NJIT, inline="always")
-def _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip, dt):
+def _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip, dt):
     # pair p0 + k of sphere_pairs_chunk, with its material pair's E*, G*, β, μ_s and μ_r
     p = p0 + k
     p3 = p + p + p
-    i = rows[k]
+    i = pair_i[p]
     j = pair_j[p]
     i3 = uint64(i + i + i)
     j3 = uint64(j + j + j)
@@ -318,12 +318,12 @@ def _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E
 
 @noalias
 @njit(**NJIT)
-def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star, G_star, beta, mu_s,
-                       mu_r, mat1, model, clip, dt):
+def sphere_pairs_chunk(p0, n, pair_i, x, sr, smat, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star, G_star, beta,
+                       mu_s, mu_r, mat1, model, clip, dt):
     """pair_forces' loop body for the pairs p0 .. p0 + n - 1 (uint64) of spheres that are their own clumps.
 
-    Sphere i is clump i; ``rows[k]`` is the row of pair p0 + k; ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj``
-    are flat views (x[3 i + k]).  Written for the loop vectoriser (numba_config, "vectorised kernels"; a
+    Sphere i is clump i; ``pair_i[p]`` is the row of pair p (neighbours.row_owners); ``x``, ``v``, ``w``, ``h``,
+    ``pf``, ``ptj`` are flat views (x[3 i + k]).  Written for the loop vectoriser (numba_config, "vectorised kernels"; a
     kernel of its own, compiled with its arrays noalias: inlined into a parallel region's loop, LLVM could
     no longer tell the views apart): every pair is computed, and a pair that does not touch stores zeros
     (selects, not branches).  The same operations in the same order as :func:`pair_forces`: bit-identical
@@ -339,52 +339,46 @@ def sphere_pairs_chunk(p0, n, rows, x, sr, smat, v, w, wn, cmass, pair_j, h, pf,
         mu = mu_s[mat1, mat1]
         mur = mu_r[mat1, mat1]
         for k in range(n):
-            _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip,
-                         dt)
+            _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model,
+                         clip, dt)
     else:
         for k in range(n):
-            mi = smat[rows[k]]
+            mi = smat[pair_i[p0 + k]]
             mj = smat[pair_j[p0 + k]]
-            _sphere_pair(k, p0, rows, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star[mi, mj], G_star[mi, mj],
+            _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star[mi, mj], G_star[mi, mj],
                          beta[mi, mj], mu_s[mi, mj], mu_r[mi, mj], model, clip, dt)
 
 
 @njit(**NJIT_PARALLEL)
-def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, h, pf, ptj, sf, st, esph, E_star, G_star, beta,
-                        mu_s, mu_r, mat1, model, clip, dt, pbuf, ibuf):
+def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, pair_i, h, pf, ptj, sf, st, esph, E_star,
+                        G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf):
     """:func:`pair_forces` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling) for a system whose clumps are all
     single spheres at their centres of mass (integrate.all_plain_spheres), bit-identical to it.
 
     Each block of rows goes in chunks of PAIR_CHUNK pairs through :func:`sphere_pairs_chunk`, written for
-    LLVM's loop vectoriser, then its rows are summed in the order of pair_forces.  ``pbuf`` (threads, at least
-    6 PAIR_CHUNK; WALL_COLUMNS PAIR_CHUNK, shared with sphere_forces_kick_spheres) float64 and ``ibuf`` (threads,
-    PAIR_CHUNK) int64 are the scratch of each thread (numba.get_thread_id).  ``x``, ``v``, ``w``, ``h``, ``pf``, ``ptj`` are flat
-    views (``reshape(-1)``, made by the caller: made here, LLVM loses track of which argument each view is
-    and gives up the vectorisation) of ``sx``, ``cvel``, ``cw``, ``ht`` (three columns of ξ), ``pair_f`` and
-    ``pair_tj``.  ``mat1``: the one material of every sphere, or -1 (:func:`single_material`).
+    LLVM's loop vectoriser, then its rows are summed in the order of pair_forces. ``pair_i`` holds the row of every pair
+    (neighbours.row_owners). ``pbuf`` (threads, at least 6 PAIR_CHUNK; WALL_COLUMNS PAIR_CHUNK, shared with
+    sphere_forces_kick_spheres) float64 is the scratch of each thread (numba.get_thread_id). ``x``, ``v``, ``w``,
+    ``h``, ``pf``, ``ptj`` are flat views (``reshape(-1)``, made by the caller: made here, LLVM loses track of which
+    argument each view is and gives up the vectorisation) of ``sx``, ``cvel``, ``cw``, ``ht`` (three columns of ξ),
+    ``pair_f`` and ``pair_tj``. ``mat1``: the one material of every sphere, or -1 (:func:`single_material`).
     """
     for blk in prange(ROW_BLOCKS):
         tid = 0 if _SERIAL else get_thread_id()
         buf = pbuf[tid]
-        rows = ibuf[tid]
         r0 = row_block(row_start, blk, ROW_BLOCKS)
         r1 = row_block(row_start, blk + 1, ROW_BLOCKS)
         # running sums of the current row i (carried from chunk to chunk); rows without pairs get zeros
         i = r0
         f0 = f1 = f2 = t0 = t1 = t2 = ed = ef = er = 0.0
-        fill = r0
         p = row_start[r0]
         end = row_start[r1]
         while p < end:
             n = min(PAIR_CHUNK, end - p)
-            for k in range(n):
-                while row_start[fill + 1] <= p + k:
-                    fill += 1
-                rows[k] = fill
-            sphere_pairs_chunk(uint64(p), uint64(n), rows, x, sr, smat, v, w, cwn, cmass, pair_j, h, pf, ptj, buf,
+            sphere_pairs_chunk(uint64(p), uint64(n), pair_i, x, sr, smat, v, w, cwn, cmass, pair_j, h, pf, ptj, buf,
                                E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt)
             for k in range(n):
-                r = rows[k]
+                r = pair_i[p + k]
                 while i < r:
                     _row_sums(i, sf, st, esph, f0, f1, f2, t0, t1, t2, ed, ef, er)
                     f0 = f1 = f2 = t0 = t1 = t2 = ed = ef = er = 0.0
@@ -841,11 +835,11 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
     Each block of spheres goes through its wall-contact slots in chunks of PAIR_CHUNK (:func:`sphere_walls_chunk`,
     vectorised) ahead of the spheres that own them; each sphere then adds, in the general kernel's order, the
     pairs where it is j and its wall contacts, and the block's spheres are kicked (:func:`kick_spheres`, vectorised).
-    ``x``, ``cpos``, ``cquat``, ``v``, ``w``, ``h``, ``cL``, ``cforce``, ``ctorque`` are flat views of ``sx``,
-    ``cpos``, ``cquat``, ``cvel``, ``cw``, ``wht``, ``cL``, ``cforce`` and ``ctorque`` (made by the caller, as for
+    ``x``, ``cpos``, ``cquat``, ``v``, ``w``, ``h``, ``cL``, ``cforce``, ``ctorque`` are flat views of ``sx``, ``cpos``,
+    ``cquat``, ``cvel``, ``cw``, ``wht``, ``cL``, ``cforce`` and ``ctorque`` (made by the caller, as for
     pair_forces_spheres); the kick writes the velocities through ``v`` too (the arrays of a parallel region are
-    marked noalias: not through a second view of them).  ``pbuf`` (threads, WALL_COLUMNS PAIR_CHUNK), ``ibuf`` (threads, PAIR_CHUNK):
-    the threads' scratch.
+    marked noalias: not through a second view of them). ``pbuf`` (threads, WALL_COLUMNS PAIR_CHUNK), ``ibuf``
+    (threads, PAIR_CHUNK): the threads' scratch.
     """
     hdt = 0.5 * dt
     for blk in prange(WALL_BLOCKS):

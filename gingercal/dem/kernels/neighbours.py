@@ -380,6 +380,18 @@ def arenas_fit(row_start, counts):
     return True
 
 
+
+@njit(**NJIT)
+def row_owners(row_start, pair_i):
+    """The row of every pair of a CSR list: ``pair_i[p] = i`` for ``row_start[i] <= p < row_start[i + 1]``.
+
+    The vectorised pair kernel (forces.pair_forces_spheres) reads sphere i of each pair from it; the stepping loop
+    writes it at the start of each call (the lists may have been renumbered or restored) and after each rebuild.
+    """
+    for i in range(row_start.shape[0] - 1):
+        for p in range(row_start[i], row_start[i + 1]):
+            pair_i[p] = i
+
 @njit(**NJIT_PARALLEL)
 def compact_arenas(old_start, scratch, row_start, pair_j):
     """Move each row from its arena (laid out by the previous list ``old_start``) to its row of the new

@@ -43,6 +43,7 @@ from gingercal.dem.kernels.neighbours import (
     pair_scan_arena,
     pair_scan_once,
     prefix,
+    row_owners,
     transpose,
     wall_reach,
     wall_scan,
@@ -212,7 +213,8 @@ def _any_positive(table):
 def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_interval, max_speed, alpha, vref, kappa,
               cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cdisp, clump_start, cwn, csph,
               sclump, soffset, sr, smat, sx, sx_build, sf, st, esph,
-              rmax, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, ht, hr, pair_f, pair_tj,
+              rmax, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start, pair_j, pair_i, ht, hr, pair_f,
+              pair_tj,
               old_start, old_j, old_ht, old_hr, tcount, tstart, tlist,
               wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega,
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
@@ -262,6 +264,9 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         nsteps = 1
         dt = 0.0
         place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
+    if sphere_pairs:
+        # the row of each pair (the lists may have been renumbered or restored since the last call)
+        row_owners(row_start, pair_i)
     for k in range(nsteps):
         if not (resume and k == 0):
             if spheres:
@@ -286,11 +291,13 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                 return
             force = False
             info[6] = 0
+            if sphere_pairs:
+                row_owners(row_start, pair_i)
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
         if sphere_pairs:
-            pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, row_start, pair_j, ht_f, pair_f_f, pair_tj_f,
-                                sf, st, esph, E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf, ibuf)
+            pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, row_start, pair_j, pair_i, ht_f, pair_f_f,
+                                pair_tj_f, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf)
         if plain:
             if not sphere_pairs:
                 pair_forces_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
