@@ -494,6 +494,8 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
     npairs = int(a["row_start"][-1])
     rows = np.diff(a["row_start"])
     assert npairs > 2 * forces.PAIR_CHUNK and 100 < sim.contact_count() < npairs
+    # the stepping loop keeps each pair's row (what the vectorised kernel reads sphere i from)
+    assert np.array_equal(a["pair_i"][:npairs], np.repeat(np.arange(rows.size), rows))
     if scene == "pile":
         assert (rows == 0).any()
     else:

@@ -380,7 +380,6 @@ def arenas_fit(row_start, counts):
     return True
 
 
-
 @njit(**NJIT)
 def row_owners(row_start, pair_i):
     """The row of every pair of a CSR list: ``pair_i[p] = i`` for ``row_start[i] <= p < row_start[i + 1]``.
@@ -391,6 +390,7 @@ def row_owners(row_start, pair_i):
     for i in range(row_start.shape[0] - 1):
         for p in range(row_start[i], row_start[i + 1]):
             pair_i[p] = i
+
 
 @njit(**NJIT_PARALLEL)
 def compact_arenas(old_start, scratch, row_start, pair_j):
