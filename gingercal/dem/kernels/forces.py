@@ -776,8 +776,10 @@ def kick_spheres(s0, s1, x, cpos, cquat, v, cmass, cL, cforce, ctorque, hdt, gx,
     ``cforce``, ``ctorque`` hold each sphere's sums of its contacts' forces and torques (about its centre) on entry,
     and its total force (gravity added) and torque about its clump's centre of mass on return; ``cL`` (body frame)
     and ``v`` are kicked over ``hdt``.  Every array but ``cmass`` is a flat view (x[3 s + k], cquat[4 s + k]), so
-    that LLVM vectorises the loop (numba_config, "vectorised kernels"): scalar, as it was in the sphere loop of
-    sphere_forces_kick_spheres, it cost that kernel ~15 % of its time (a settled S2 pile of 2000 spheres).
+    that LLVM vectorises the loop (numba_config, "vectorised kernels").  Scalar, in the sphere loop of
+    sphere_forces_kick_spheres, the same work made that kernel 1.10-1.12x slower on a settled S2 pile of 2000
+    spheres (docs/engine.md, session 24).  Flat views and uint64 indices are what keep it apart from
+    _store_kick_spin, which the general kernels call.
     """
     for s in range(s0, s1):
         s3 = s + s + s
