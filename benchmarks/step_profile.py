@@ -51,11 +51,12 @@ def _cycles(typingctx):
     return types.int64(), codegen
 
 
-STEP_PARTS = ("kick, drift, placement; walls move", "rebuild check and rebuilds", "pair forces",
-              "sphere completion, walls, half kick")
-# the statements of run_steps' step loop that open each part after the first (source text, exact)
-_STEP_MARKS = ("        wdisp = wall_displacement(", "        if sphere_pairs:\n", "        if plain:\n",
-               "        if prime:\n            break")
+STEP_PARTS = ("kick, drift, placement; walls move", "rebuild check and rebuilds", "near list check and near lists",
+              "pair forces", "sphere completion, walls, half kick")
+# the statements of run_steps' step loop that open each part after the first (source text, exact); the counter is
+# read at each one's indentation (the near list's part is the spheres' path's alone: zero on the general path)
+_STEP_MARKS = ("        wdisp = wall_displacement(", "        if sphere_pairs:\n", "            pair_forces_spheres(",
+               "        if plain:\n", "        if prime:\n            break")
 
 
 def _timed_run_steps(serial: bool):
@@ -70,7 +71,8 @@ def _timed_run_steps(serial: bool):
     for part, mark in enumerate(_STEP_MARKS):
         if mark not in src:
             raise SystemExit(f"step_profile: run_steps no longer contains {mark.strip()!r}; update _STEP_MARKS")
-        src = src.replace(mark, f"        tt[{part}] += _cycles() - _t\n        _t = _cycles()\n" + mark, 1)
+        pad = " " * (len(mark) - len(mark.lstrip()))
+        src = src.replace(mark, f"{pad}tt[{part}] += _cycles() - _t\n{pad}_t = _cycles()\n" + mark, 1)
     g = dict(kernel.py_func.__globals__)
     g["_cycles"] = _cycles
     exec(compile(src, "run_steps_profiled", "exec"), g)

@@ -460,6 +460,38 @@ def _single_sphere_pile(seed=6, n=240):
     return st, mats, walls
 
 
+@pytest.mark.parametrize("parallel", [False, True])
+def test_the_near_list_leaves_a_run_bit_identical(parallel, tmp_path):
+    # the spheres' pair kernel computes the near list's pairs only (stepper.run_steps); a pair left out adds exact
+    # zeros to every sum, so a run ends with the bits of one whose kernel computes every listed pair (an infinite
+    # margin), across calls, rebuilds, near lists made as the spheres move, and a restart
+    st, mats, walls = _single_sphere_pile()
+    sims = []
+    for margin in (None, math.inf):
+        sim = Simulation(st, mats, walls, EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model="cdt_liggghts",
+                                                         parallel=parallel))
+        if margin is not None:
+            sim.near_margin = margin
+        for _ in range(3):
+            sim.run(200)
+        sims.append(sim)
+    near, whole = sims
+    near.save_checkpoint(tmp_path / "c.npz")
+    near = Simulation.load_checkpoint(tmp_path / "c.npz")
+    for sim in (near, whole):
+        sim.run(300)
+    npairs = int(whole.a["row_start"][-1])
+    assert near.rebuilds == whole.rebuilds > 3 and near.near_lists > near.rebuilds
+    assert near.contact_count() > 100 and npairs > near.contact_count() + 100  # pairs left out, every call
+    for k in ("cpos", "cquat", "cvel", "cL", "cforce", "ctorque", "esph", "wht", "row_start"):
+        assert np.array_equal(near.a[k], whole.a[k]), k
+    for k in ("pair_j", "pair_i", "ht", "pair_f", "pair_tj"):  # the whole list's arrays after each call, as before
+        assert np.array_equal(near.a[k][:npairs], whole.a[k][:npairs]), k
+    assert np.array_equal(near.a["tstart"], whole.a["tstart"])
+    assert np.array_equal(near.a["tlist"][:npairs], whole.a["tlist"][:npairs])
+    assert near.energy() == whole.energy()
+
+
 def _hedgehog(n=300):
     # one large sphere (index 0: its row of the half list holds every pair) with n small ones on a shell
     # around it, pressed in, spinning: a row longer than PAIR_CHUNK, so chunks cut it

@@ -337,6 +337,110 @@ def test_needs_rebuild_follows_relative_motion_and_wall_clearance():
     assert not needs_rebuild(small, np.tile([-1.0, -1, -1, 1, 1, 1], (n, 1)), far, 0.0, skin)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_near_list_is_the_listed_pairs_within_the_margin(seed):
+    # neighbours.near_count/near_fill (the pairs the spheres' pair kernel computes) against NumPy on a rebuilt list
+    from gingercal.dem.kernels.neighbours import near_count, near_fill, near_scatter, near_spread, prefix
+
+    rng = np.random.default_rng(seed)
+    m = 400
+    x = rng.uniform(0, 0.08, (m, 3))
+    r = rng.uniform(0.002, 0.005, m)
+    skin, margin = 0.004, 0.0005
+    status, a = _rebuild(x, r, np.arange(m), skin, cap=20000)
+    assert status == 0
+    rs, pj = a["row_start"], a["pair_j"]
+    npairs = int(rs[-1])
+    pi = np.repeat(np.arange(m), np.diff(rs))
+    gap = np.linalg.norm(x[pj[:npairs]] - x[pi], axis=1) - r[pi] - r[pj[:npairs]]
+    keep = gap < margin
+    assert 50 < keep.sum() < npairs - 50  # both kinds of pair, and some that touch
+    assert (gap < 0).sum() > 20
+    ht = rng.normal(size=(pj.shape[0], 3))
+    ht0 = ht.copy()
+    counts = np.zeros(m, dtype=np.int64)
+    flags = np.full(pj.shape[0], 5, dtype=np.int32)
+    near_count(x, r, rs, pj, margin, counts, flags)
+    assert counts.tolist() == np.bincount(pi[keep], minlength=m).tolist()
+    assert flags[:npairs].tolist() == keep.astype(int).tolist()
+    start = np.zeros(m + 1, dtype=np.int64)
+    n = prefix(counts, start)
+    cap = pj.shape[0]
+    nj, ni, op = (np.full(cap, -1, dtype=np.int32) for _ in range(3))
+    nht = np.zeros((cap, 3))
+    near_fill(rs, pj, ht, flags, start, nj, ni, op, nht)
+    assert n == keep.sum()
+    assert op[:n].tolist() == np.flatnonzero(keep).tolist()  # the whole list's order
+    assert nj[:n].tolist() == pj[:npairs][keep].tolist() and ni[:n].tolist() == pi[keep].tolist()
+    assert np.array_equal(nht[:n], ht0[:npairs][keep])
+    # the pairs left out do not touch: their histories end, the others' stay
+    assert np.all(ht[:npairs][~keep] == 0.0) and np.array_equal(ht[:npairs][keep], ht0[:npairs][keep])
+    # back: histories into their slots, and per-pair rows spread to the whole list's slots, zeros between
+    nht[:n] += 1.0
+    near_scatter(n, op, nht, ht)
+    assert np.array_equal(ht[:npairs][keep], ht0[:npairs][keep] + 1.0)
+    f = np.full((cap, 3), 7.0)
+    f[:n] = rng.normal(size=(n, 3))
+    want = np.zeros((npairs, 3))
+    want[keep] = f[:n]
+    near_spread(n, npairs, op, f)
+    assert np.array_equal(f[:npairs], want)
+    g = np.full((cap, 3), 7.0)
+    near_spread(0, npairs, op, g)  # an empty near list: all zeros
+    assert np.all(g[:npairs] == 0.0)
+
+
+def test_needs_rebuild_near_decides_the_rebuild_and_the_near_list():
+    # integrate.needs_rebuild's decision (2), else whether the spheres may have closed the near list's margin (1)
+    from gingercal.dem.kernels.integrate import needs_rebuild, needs_rebuild_near
+
+    rng = np.random.default_rng(3)
+    n = 50
+    skin, margin = 0.004, 0.0005
+    far = np.full(n, 0.2)
+
+    def check(d, near_disp, clear=far, wdisp=0.0):
+        # single spheres: each box row is its displacement vector since the build, twice
+        cbox = np.concatenate([d, d], axis=1)
+        cdisp = np.sum(d * d, axis=1)
+        got = needs_rebuild_near(cdisp, cbox, clear, wdisp, skin, near_disp, margin)
+        assert (got == 2) == needs_rebuild(cdisp, cbox, clear, wdisp, skin)
+        return got
+
+    d = rng.uniform(-0.0008, 0.0008, (n, 3))
+    assert check(d, d) == 0  # none moved since the near list
+    assert check(4 * d, d) == 2  # pairs may have closed the skin since the build
+    assert check(d + [0.0, 0.0, -0.05], d + [0.0, 0.0, -0.05]) == 0  # all fell 5 cm as one: no pair came closer
+    fell = np.tile([0.0, 0.0, -0.05], (n, 1))
+    assert check(fell, fell - [0.0, 0.0, 0.01]) == 0  # fell as one since the near list too
+    assert check(fell, fell, clear=np.full(n, 0.04)) == 2  # ... but came within reach of a wall
+    lag = fell.copy()
+    lag[7, 0] += 0.98 * margin  # one lags behind: within the bound...
+    assert check(lag, fell) == 0
+    lag[7, 0] += 0.02 * margin  # ... and at the margin (1 % kept for round-off)
+    assert check(lag, fell) == 1
+    y = d.copy()
+    y[3] += [0.0, 0.0006, 0.0]  # one moved 0.6 mm, the others not: the box's diagonal bounds the approach
+    assert check(y, d) == 1
+    y[3] = d[3] + [0.0, 0.0004, 0.0]
+    assert check(y, d) == 0
+    y[5] = d[5] + [0.0, -0.0002, 0.0]  # two moved towards each other: 0.6 mm in all
+    assert check(y, d) == 1
+    assert needs_rebuild_near(np.sum(y * y, 1), np.concatenate([y, y], 1), far, 0.0, skin, d, math.inf) == 0
+    # against NumPy on random displacements, margins, skins and wall clearances (the vectorised pass's keys)
+    for seed in range(40):
+        g = np.random.default_rng(seed)
+        m = int(g.integers(1, 300))
+        d = g.normal(size=(m, 3)) * 10.0 ** g.uniform(-5, -2)
+        nd = d + g.normal(size=(m, 3)) * 10.0 ** g.uniform(-6, -3)
+        clear = g.uniform(0.0005, 0.01, m)
+        sk, mg, wd = 10.0 ** g.uniform(-3.5, -2), 10.0 ** g.uniform(-4, -2.5), g.choice([0.0, 0.002])
+        cdisp = np.sum(d * d, 1)
+        e = d - nd
+        want = 2 if needs_rebuild(cdisp, np.concatenate([d, d], 1), clear, wd, sk) else (
+            1 if min(4 * np.max(np.sum(e * e, 1)), np.sum(np.ptp(e, axis=0) ** 2)) > (0.99 * mg) ** 2 else 0)
+        assert needs_rebuild_near(cdisp, np.concatenate([d, d], 1), clear, wd, sk, nd, mg) == want
+
 # -- wall geometry ------------------------------------------------------------------------------
 
 

@@ -13,7 +13,8 @@ import numpy as np
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
 from gingercal.dem.kernels.energy import elastic_energy
 from gingercal.dem.kernels.forces import PAIR_CHUNK, WALL_COLUMNS
-from gingercal.dem.kernels.stepper import GROW, NAN, OK, RUNAWAY, run_steps, run_steps_serial
+from gingercal.dem.kernels.stepper import (GROW, NAN, NEAR_FRACTION, NEAR_STEPS, OK, RUNAWAY, run_steps,
+                                           run_steps_serial)
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
 from gingercal.dem.settings import (
     BROAD_MIN_SPHERES_PER_CLUMP,
@@ -54,6 +55,9 @@ _TRIGGER = ("cbox", "cclear", "sclear")
 #: Scratch of the vectorised pair and wall kernels, one row a thread (forces.pair_forces_spheres,
 #: forces.sphere_forces_kick_spheres); made anew on restore (the thread count may differ), not in checkpoints.
 _SCRATCH = ("pbuf", "ibuf")
+#: The near list's slot in the pair list of each of its pairs and the spheres' displacements when it was made
+#: (stepper.run_steps makes it at the start of every call): not in checkpoints, made anew on restore.
+_NEAR = ("near_op", "near_disp", "near_state")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
@@ -170,6 +174,9 @@ class Simulation:
                 self.a.update(self._trigger_arrays(self.a["cpos"].shape[0], self.a["sr"].shape[0],
                                                    float(_restore["skin"])))
             self.a.update(self._scratch_arrays())
+            self.a["near_op"] = np.zeros(self.a["pair_j"].shape[0], dtype=np.int32)
+            self.a["near_disp"] = np.zeros((m, 3))
+            self.a["near_state"] = self._near_state(float(_restore["skin"]))
             self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
@@ -181,7 +188,10 @@ class Simulation:
             self.time0 = float(_restore["time0"])
             self.skin = float(_restore["skin"])
             self.rebuilds = int(_restore["rebuilds"])
-            self._info = np.array(_restore["info"], dtype=np.int64)
+            self._info = np.zeros(9, dtype=np.int64)  # a checkpoint from before the near list's count holds 8
+            info = np.array(_restore["info"], dtype=np.int64)
+            self._info[: info.shape[0]] = info
+            self.near_lists = int(self._info[8])
             return
         state = state.copy()
         walls = list(walls or [])
@@ -193,6 +203,7 @@ class Simulation:
         self.step = 0
         self.time0 = 0.0
         self.rebuilds = 0
+        self.near_lists = 0  # near lists made (stepper.run_steps; the spheres' path only)
         order = np.arange(state.n_clumps, dtype=np.int64)
         if self._sorted(state.n_spheres, state.n_clumps):
             order = state.spatial_order(self._sort_cell(state.sphere_offset, state.sphere_radius))
@@ -200,7 +211,7 @@ class Simulation:
         self.a = self._allocate(state, w)
         self.a["order"] = order
         self._inv = self._input_index(order)
-        self._info = np.zeros(8, dtype=np.int64)
+        self._info = np.zeros(9, dtype=np.int64)
         self._info[6] = 1
         self._call(0)
 
@@ -298,6 +309,8 @@ class Simulation:
         a["smat"] = state.sphere_material.copy()
         a["sx"] = np.zeros((m, 3))
         a["sx_build"] = np.zeros((m, 3))
+        a["near_disp"] = np.zeros((m, 3))
+        a["near_state"] = self._near_state(self.skin)
         a["sf"] = np.zeros((m, 3))
         a["st"] = np.zeros((m, 3))
         a["esph"] = np.zeros((m, 4))
@@ -329,6 +342,21 @@ class Simulation:
         for k in _TABLE:
             a[k] = np.ascontiguousarray(tab[k], dtype=f8)
         return a
+
+    @staticmethod
+    def _near_state(skin: float) -> np.ndarray:
+        # the near list's margin (m) and the steps a list should last (stepper.run_steps, which adapts the margin)
+        return np.array([NEAR_FRACTION * skin, NEAR_STEPS])
+
+    @property
+    def near_margin(self) -> float:
+        """The margin of the spheres' near list now, m (stepper.run_steps adapts it to the motion); setting it to
+        math.inf makes the pair kernel compute every listed pair, as it did before the near list existed."""
+        return float(self.a["near_state"][0])
+
+    @near_margin.setter
+    def near_margin(self, value: float) -> None:
+        self.a["near_state"][0] = value
 
     @staticmethod
     def _trigger_arrays(n: int, m: int, skin: float) -> dict[str, np.ndarray]:
@@ -390,6 +418,7 @@ class Simulation:
         arena = Simulation._arena_slots(cap, a["sr"].shape[0])
         # pair_i: the row of each pair (written by the stepping loop, neighbours.row_owners)
         new = {"pair_j": np.zeros(cap, dtype=np.int32), "pair_i": np.zeros(cap, dtype=np.int32),
+               "near_op": np.zeros(cap, dtype=np.int32),
                "ht": np.zeros((cap, hist_w)), "pair_f": np.zeros((cap, 3)), "pair_tj": np.zeros((cap, 3)),
                "old_j": np.zeros(cap, dtype=np.int32), "old_ht": np.zeros((cap, hist_w)),
                "tlist": np.zeros(arena, dtype=np.int32),
@@ -463,7 +492,8 @@ class Simulation:
             a = self.a
             self._args = [a[k] for k in _CLUMP] + [a[k] for k in _SPHERE] + [float(a["sr"].max())] + \
                          [a[k] for k in _NEIGH] + [a[k] for k in _WALL] + [a[k] for k in _BROAD] + \
-                         [a[k] for k in _TRIGGER] + [a[k] for k in _SCRATCH] + [a[k] for k in _TABLE]
+                         [a[k] for k in _TRIGGER] + [a[k] for k in _SCRATCH] + [a[k] for k in _NEAR] + \
+                         [a[k] for k in _TABLE]
         return self._args
 
     def _call(self, nsteps: int) -> int:
@@ -495,6 +525,7 @@ class Simulation:
             done = int(info[0])
             self.step += done
             self.rebuilds = int(info[2])
+            self.near_lists = int(info[8])
             if status in (NAN, RUNAWAY):
                 raise self._unstable(status)
             if status != OK:  # pragma: no cover - no other status exists
@@ -733,7 +764,8 @@ class Simulation:
             "provenance": provenance("dem checkpoint", parameters=self.settings.to_dict()),
         }
         buf = io.BytesIO()
-        np.savez(buf, meta=np.array(json.dumps(meta)), **{f"a_{k}": v for k, v in self.a.items() if k not in _SCRATCH})
+        np.savez(buf, meta=np.array(json.dumps(meta)), **{f"a_{k}": v for k, v in self.a.items()
+                                                          if k not in _SCRATCH + _NEAR})
         return atomic_write_bytes(path, buf.getvalue())
 
     @classmethod

@@ -13,7 +13,7 @@ import math
 
 from numba import njit, prange, uint64
 
-from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5
+from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5, from_key, order_key
 from gingercal.dem.kernels.rotation import (
     SMALL_ANGLE,
     free_rotation,
@@ -23,7 +23,7 @@ from gingercal.dem.kernels.rotation import (
     renormalised,
     series_cos_sinc,
 )
-from gingercal.numba_config import NJIT, NJIT_PARALLEL
+from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
 
 
 @njit(**NJIT, inline="always")
@@ -318,6 +318,78 @@ def needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
     e2 = hi2 - lo2
     rel = min(4.0 * best, e0 * e0 + e1 * e1 + e2 * e2)  # squared bound of |Δ_i - Δ_j|
     return rel > skin * skin
+
+
+
+@noalias
+@njit(**NJIT)
+def _near_scan(n, cdisp, box, cclear, wdisp, near_disp):
+    # needs_rebuild_near's pass over the spheres (flat views of cbox and near_disp), written for the loop vectoriser:
+    # the minima and maxima are reduced as order keys (fmath.order_key, exact), the wall flag as an integer
+    big = order_key(math.inf)
+    small = order_key(-math.inf)
+    best = nbest = order_key(0.0)
+    lo0 = lo1 = lo2 = nlo0 = nlo1 = nlo2 = big
+    hi0 = hi1 = hi2 = nhi0 = nhi1 = nhi2 = small
+    wall = 0
+    for c in range(uint64(n)):
+        c3 = c * U3
+        c6 = c3 + c3
+        d = cdisp[c]
+        k = order_key(d)
+        best = k if k > best else best
+        b0 = box[c6]
+        b1 = box[c6 + U1]
+        b2 = box[c6 + U2]
+        k = order_key(b0)
+        lo0 = k if k < lo0 else lo0
+        k = order_key(b1)
+        lo1 = k if k < lo1 else lo1
+        k = order_key(b2)
+        lo2 = k if k < lo2 else lo2
+        k = order_key(box[c6 + U3])
+        hi0 = k if k > hi0 else hi0
+        k = order_key(box[c6 + U4])
+        hi1 = k if k > hi1 else hi1
+        k = order_key(box[c6 + U5])
+        hi2 = k if k > hi2 else hi2
+        room = cclear[c] - wdisp
+        wall |= 1 if (room <= 0.0) | (d > room * room) else 0
+        e0 = b0 - near_disp[c3]
+        e1 = b1 - near_disp[c3 + U1]
+        e2 = b2 - near_disp[c3 + U2]
+        k = order_key(e0 * e0 + e1 * e1 + e2 * e2)
+        nbest = k if k > nbest else nbest
+        k = order_key(e0)
+        nlo0 = k if k < nlo0 else nlo0
+        nhi0 = k if k > nhi0 else nhi0
+        k = order_key(e1)
+        nlo1 = k if k < nlo1 else nlo1
+        nhi1 = k if k > nhi1 else nhi1
+        k = order_key(e2)
+        nlo2 = k if k < nlo2 else nlo2
+        nhi2 = k if k > nhi2 else nhi2
+    return (wall, from_key(best), from_key(hi0) - from_key(lo0), from_key(hi1) - from_key(lo1),
+            from_key(hi2) - from_key(lo2), from_key(nbest), from_key(nhi0) - from_key(nlo0),
+            from_key(nhi1) - from_key(nlo1), from_key(nhi2) - from_key(nlo2))
+
+
+@njit(**NJIT)
+def needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin):
+    """:func:`needs_rebuild` (2: the same decision) or else whether two spheres may have approached by 0.99
+    ``margin`` or more since the near list was made (1; 0: neither), for a system of single spheres at their
+    clumps' centres, whose ``cbox`` rows are their displacement vectors since the last build twice: their
+    displacement since the near list is ``cbox[c, :3] - near_disp[c]`` (neighbours.near_fill; the same bound of
+    the approach, 1 % kept against round-off).  One vectorised pass for both (~0.4 of the serial loop's time).
+    """
+    wall, best, e0, e1, e2, nbest, n0, n1, n2 = _near_scan(cdisp.shape[0], cdisp, cbox.reshape(-1), cclear, wdisp,
+                                                          near_disp.reshape(-1))
+    if wall:
+        return 2
+    if min(4.0 * best, e0 * e0 + e1 * e1 + e2 * e2) > skin * skin:
+        return 2
+    lim = 0.99 * margin
+    return 1 if min(4.0 * nbest, n0 * n0 + n1 * n1 + n2 * n2) > lim * lim else 0
 
 
 @njit(**NJIT)

@@ -693,3 +693,87 @@ def wall_reach(x, body_pivot, reach):
             best = max(best, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2))
         reach[b] = best
 
+
+
+# -- the near list: the listed pairs that can touch before the spheres move another margin -------------------
+# The vectorised pair kernel computes every pair it is given in full, touching or not, and 35-45 % of a Verlet
+# list's pairs (skin 4 mm, spheres of 10 mm) do not touch.  The stepping loop therefore hands it a sub-list of
+# the listed pairs closer than a small margin, made again whenever the spheres may have moved the margin
+# (stepper.run_steps).  A pair left out does not touch until then, and a pair that does not touch adds exact zeros
+# to every sum: the forces are those of the whole list, bit for bit.
+
+
+@njit(**NJIT, inline="always")
+def _near(x, r, i, j, margin):
+    # whether spheres i and j (rows of x) are closer than margin, surface to surface
+    d0 = x[j, 0] - x[i, 0]
+    d1 = x[j, 1] - x[i, 1]
+    d2 = x[j, 2] - x[i, 2]
+    rs = r[i] + r[j] + margin
+    return d0 * d0 + d1 * d1 + d2 * d2 < rs * rs
+
+
+@njit(**NJIT_PARALLEL)
+def near_count(x, r, row_start, pair_j, margin, counts, flags):
+    """``counts[i]``: the pairs of row i whose spheres are closer than ``margin`` (m), surface to surface;
+    ``flags[p]`` (int32, at least the list's length) 1 for those pairs, else 0."""
+    for blk in prange(ROW_BLOCKS):
+        for i in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
+            n = 0
+            for p in range(row_start[i], row_start[i + 1]):
+                near = _near(x, r, i, pair_j[p], margin)
+                flags[p] = 1 if near else 0
+                n += 1 if near else 0
+            counts[i] = n
+
+
+@njit(**NJIT_PARALLEL)
+def near_fill(row_start, pair_j, ht, flags, near_start, near_j, near_i, near_op, near_ht):
+    """The near list of :func:`near_count`'s rows (``near_start``) and flags: partner, row, slot in the whole list
+    and tangential history of each pair, in the whole list's order.  The history of a pair left out is zeroed in
+    ``ht``: its spheres do not touch now, and the force kernel would end its contact at this step."""
+    for blk in prange(ROW_BLOCKS):
+        for i in range(row_block(row_start, blk, ROW_BLOCKS), row_block(row_start, blk + 1, ROW_BLOCKS)):
+            q = near_start[i]
+            for p in range(row_start[i], row_start[i + 1]):
+                if flags[p] != 0:
+                    near_j[q] = pair_j[p]
+                    near_i[q] = i
+                    near_op[q] = p
+                    near_ht[q, 0] = ht[p, 0]
+                    near_ht[q, 1] = ht[p, 1]
+                    near_ht[q, 2] = ht[p, 2]
+                    q += 1
+                else:
+                    ht[p, 0] = 0.0
+                    ht[p, 1] = 0.0
+                    ht[p, 2] = 0.0
+
+
+@njit(**NJIT)
+def near_scatter(n, near_op, near_ht, ht):
+    """The near list's histories back into the whole list's slots."""
+    for q in range(n):
+        p = near_op[q]
+        ht[p, 0] = near_ht[q, 0]
+        ht[p, 1] = near_ht[q, 1]
+        ht[p, 2] = near_ht[q, 2]
+
+
+@njit(**NJIT)
+def near_spread(n, npairs, near_op, a):
+    """Rows 0 .. n - 1 of ``a``, laid out as the near list, moved in place to the whole list's slots (``near_op``,
+    increasing, near_op[q] >= q), the slots of the pairs left out zeroed."""
+    hi = npairs
+    for q in range(n - 1, -1, -1):
+        p = near_op[q]
+        for s in range(p + 1, hi):
+            for k in range(a.shape[1]):
+                a[s, k] = 0.0
+        for k in range(a.shape[1]):
+            a[p, k] = a[q, k]
+        hi = p
+    for s in range(0, hi):
+        for k in range(a.shape[1]):
+            a[s, k] = 0.0
+

@@ -3,11 +3,13 @@
 Status codes written to ``info[1]``: 0 done, 1 a rebuild needs more pair / wall-contact / clump-pair capacity
 (``info[3]``, ``info[4]``, ``info[7]`` give the sizes; nothing was modified, the caller grows the arrays and
 resumes the same step with ``info[5] = 1``), 2 a NaN appeared, 3 a clump exceeded ``max_speed``.
-``info[0]`` counts the steps completed, ``info[2]`` the rebuilds.
+``info[0]`` counts the steps completed, ``info[2]`` the rebuilds, ``info[8]`` the near lists made
+(neighbours.near_fill).
 """
 
 from __future__ import annotations
 
+import math
 import types
 
 from numba import njit
@@ -27,6 +29,7 @@ from gingercal.dem.kernels.integrate import (
     kick_drift_place_spheres,
     move_wall_bodies,
     needs_rebuild,
+    needs_rebuild_near,
     place_spheres,
     wall_displacement,
 )
@@ -39,6 +42,10 @@ from gingercal.dem.kernels.neighbours import (
     clump_pair_scan,
     compact_arenas,
     grid_setup,
+    near_count,
+    near_fill,
+    near_scatter,
+    near_spread,
     pair_scan,
     pair_scan_arena,
     pair_scan_once,
@@ -54,6 +61,15 @@ from gingercal.dem.kernels.neighbours import (
 from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
 
 OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
+
+#: The near list (neighbours.near_fill): the pair kernel of the spheres' path computes the listed pairs closer than a
+#: margin, a list made again whenever the spheres may have moved it.  Its first margin, as a fraction of the skin;
+#: then, at each list the motion asks for, the margin times sqrt(NEAR_STEPS / the steps the last list lasted), kept
+#: between NEAR_MIN and NEAR_MAX of the skin: wide while the spheres flow (fewer lists), narrow at rest (fewer pairs)
+NEAR_FRACTION = 0.25
+NEAR_STEPS = 16.0
+NEAR_MIN = 0.0625
+NEAR_MAX = 0.5
 
 # True in the serial clone of rebuild (a compile-time constant to Numba): one scan pass instead of two
 _ONE_PASS = False
@@ -200,6 +216,36 @@ def rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, ce
     return OK
 
 
+@njit(**NJIT)
+def near_list(sx, sr, sx_build, row_start, pair_j, ht, margin, tcount, near_start, near_j, near_i, near_op, near_ht,
+              tstart, tlist, near_disp):
+    """Make the near list of the pair list (neighbours.near_fill: the pairs closer than ``margin``), its transposed
+    index (``tstart``, ``tlist``, which holds the pairs' flags first) and the spheres' displacements since the last
+    build as it is made (``near_disp``, integrate.needs_rebuild_near); returns its length."""
+    m = sr.shape[0]
+    near_count(sx, sr, row_start, pair_j, margin, tcount, tlist)
+    n = prefix(tcount, near_start)
+    near_fill(row_start, pair_j, ht, tlist, near_start, near_j, near_i, near_op, near_ht)
+    transpose(m, near_start, near_j, n, tcount, tstart, tlist)
+    for s in range(m):
+        for k in range(3):
+            near_disp[s, k] = sx[s, k] - sx_build[s, k]
+    return n
+
+
+@njit(**NJIT)
+def whole_list(n, row_start, pair_j, pair_i, near_op, near_ht, ht, pair_f, pair_tj, tcount, tstart, tlist):
+    """The pair list's arrays as the whole list's again, from the near list of length ``n``: histories, forces and
+    torques (zero for the pairs left out, which do not touch), rows of the pairs and the transposed index."""
+    m = row_start.shape[0] - 1
+    npairs = row_start[m]
+    near_scatter(n, near_op, near_ht, ht)
+    near_spread(n, npairs, near_op, pair_f)
+    near_spread(n, npairs, near_op, pair_tj)
+    row_owners(row_start, pair_i)
+    transpose(m, row_start, pair_j, npairs, tcount, tstart, tlist)
+
+
 @njit(**NJIT, inline="always")
 def _any_positive(table):
     for a in range(table.shape[0]):
@@ -220,9 +266,12 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
               old_whr, wact, wscratch, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
               cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list, cbox, cclear, sclear,
-              pbuf, ibuf, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution, rolling_hist, info):
+              pbuf, ibuf, near_op, near_disp, near_state, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution,
+              rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
+    ``near_state``: the near list's margin (m; math.inf: every listed pair, as without it, and no adaptation) and
+    the steps a list should last (NEAR_STEPS); the margin reached is written back at the end.
     ``info[5] == 1`` on entry resumes a step whose rebuild needed growth: its drift is not repeated.
     ``info[6] == 1`` forces a rebuild at the first step (after set-up or a change of walls).
     ``nsteps == 0`` only evaluates the forces of the current state (no motion, no history change
@@ -245,7 +294,6 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     sx_f = sx.reshape(-1)
     cvel_f = cvel.reshape(-1)
     cw_f = cw.reshape(-1)
-    ht_f = ht.reshape(-1)
     pair_f_f = pair_f.reshape(-1)
     pair_tj_f = pair_tj.reshape(-1)
     cpos_f = cpos.reshape(-1)
@@ -264,9 +312,16 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         nsteps = 1
         dt = 0.0
         place_spheres(cpos, cquat, cL, cinertia, cw, cwn, csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
-    if sphere_pairs:
-        # the row of each pair (the lists may have been renumbered or restored since the last call)
-        row_owners(row_start, pair_i)
+    # The spheres' pair kernel runs over the near list (neighbours.near_fill), made from the pair list at the first
+    # step of a call (the lists may have been renumbered or restored since the last), after each rebuild and whenever
+    # the spheres may have moved its margin; it lives in the slots of the rebuild's copy of the old lists (old_start,
+    # old_j, old_ht, free between rebuilds), pair_i, pair_f, pair_tj and the transposed index. ``near``: its length,
+    # -1 while there is none; every return puts the whole list's arrays back (whole_list), as without it.
+    near = -1
+    near_k = 0  # the step of the current near list
+    margin = near_state[0]
+    adapt = margin < math.inf and near_state[1] > 0.0
+    old_ht_f = old_ht.reshape(-1)  # the near list's histories, flat
     for k in range(nsteps):
         if not (resume and k == 0):
             if spheres:
@@ -277,7 +332,15 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                  clump_start, soffset, sx, sx_build, cdisp, cbox)
             move_wall_bodies(body_rot, body_pivot, body_vel, body_omega, dt)
         wdisp = wall_displacement(body_rot, body_pivot, build_rot, build_pivot, reach)
-        if force or needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
+        if force:
+            check = 2
+        elif sphere_pairs:
+            check = needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin)
+        else:
+            check = 2 if needs_rebuild(cdisp, cbox, cclear, wdisp, skin) else 0
+        if check == 2:
+            if near >= 0:
+                near_scatter(near, near_op, old_ht, ht)  # the rebuild carries the histories over, and uses old_*
             status = rebuild(sx, sr, sclump, rmax, skin, grid, cell_of, cell_start, cell_list, cell_xyz, counts, row_start,
                              pair_j, ht, hr, old_start, old_j, old_ht, old_hr, tcount, tstart, tlist, wall_type,
                              wall_body, wall_geom, body_rot, body_pivot0, body_pivot, build_rot, build_pivot, reach,
@@ -286,17 +349,30 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                              cpos, clump_start, cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz,
                              cc_start, cc_list, sclear, cclear, rolling_hist, info)
             if status != OK:
+                if near >= 0:  # the histories are back already; the lists are as they were
+                    near_spread(near, row_start[sr.shape[0]], near_op, pair_f)
+                    near_spread(near, row_start[sr.shape[0]], near_op, pair_tj)
+                    row_owners(row_start, pair_i)
                 info[1] = status
                 info[5] = 0 if prime else 1
                 return
             force = False
             info[6] = 0
-            if sphere_pairs:
-                row_owners(row_start, pair_i)
+            near = -1
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
         if sphere_pairs:
-            pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, row_start, pair_j, pair_i, ht_f, pair_f_f,
+            if near < 0 or check == 1:
+                if near >= 0:
+                    near_scatter(near, near_op, old_ht, ht)
+                    if adapt:
+                        margin *= math.sqrt(near_state[1] / max(1, k - near_k))
+                        margin = min(NEAR_MAX * skin, max(NEAR_MIN * skin, margin))
+                near_k = k
+                near = near_list(sx, sr, sx_build, row_start, pair_j, ht, margin, tcount, old_start, old_j, pair_i,
+                                 near_op, old_ht, tstart, tlist, near_disp)
+                info[8] += 1
+            pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, old_start, old_j, pair_i, old_ht_f, pair_f_f,
                                 pair_tj_f, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf)
         if plain:
             if not sphere_pairs:
@@ -335,10 +411,19 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                 v2 = cvel[c, 0] * cvel[c, 0] + cvel[c, 1] * cvel[c, 1] + cvel[c, 2] * cvel[c, 2]
                 if not (v2 == v2) or not (cpos[c, 0] == cpos[c, 0]) or not (cL[c, 0] == cL[c, 0]):
                     info[1] = NAN
+                    if near >= 0:
+                        whole_list(near, row_start, pair_j, pair_i, near_op, old_ht, ht, pair_f, pair_tj, tcount,
+                                   tstart, tlist)
                     return
                 if v2 > lim:
                     info[1] = RUNAWAY
+                    if near >= 0:
+                        whole_list(near, row_start, pair_j, pair_i, near_op, old_ht, ht, pair_f, pair_tj, tcount,
+                                   tstart, tlist)
                     return
+    if near >= 0:
+        whole_list(near, row_start, pair_j, pair_i, near_op, old_ht, ht, pair_f, pair_tj, tcount, tstart, tlist)
+    near_state[0] = margin
     info[1] = OK
 
 
@@ -380,8 +465,12 @@ _wall_scan_s = _serial(wall_scan)
 _carry_history_s = _serial(carry_history)
 rebuild_serial = _serial(rebuild, {"pair_scan": _pair_scan_s, "wall_scan": _wall_scan_s,
                                    "carry_history": _carry_history_s, "_ONE_PASS": True})
+# the serial path calls no parallel kernel (a cached serial caller of a parallel kernel can crash when loaded from the
+# cache by another process: numba/numba#8578, seen here when near_list called the parallel near_count)
+near_list_serial = _serial(near_list, {"near_count": _serial(near_count), "near_fill": _serial(near_fill)})
 run_steps_serial = _serial(run_steps, {
     "rebuild": rebuild_serial,
+    "near_list": near_list_serial,
     "kick_drift_place": _serial(kick_drift_place),
     "kick_drift_place_spheres": _serial_noalias(kick_drift_place_spheres),
     "pair_forces_spheres": _serial_noalias(pair_forces_spheres),
