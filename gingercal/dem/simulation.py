@@ -315,9 +315,11 @@ class Simulation:
         a["st"] = np.zeros((m, 3))
         a["esph"] = np.zeros((m, 4))
         a["grid"] = np.zeros(7)
-        a["cell_of"] = np.zeros(mg, dtype=np.int64)
-        a["cell_start"] = np.zeros(ncell + 1, dtype=np.int64)
-        a["cell_list"] = np.zeros(mg, dtype=np.int64)
+        # int32 (the largest index is below 8 m; 40 bytes a sphere less than int64); cell_xyz stays int64: a
+        # sphere flown far from the rest has cell coordinates no int32 may hold
+        a["cell_of"] = np.zeros(mg, dtype=np.int32)
+        a["cell_start"] = np.zeros(ncell + 1, dtype=np.int32)
+        a["cell_list"] = np.zeros(mg, dtype=np.int32)
         a["cell_xyz"] = np.zeros((mg, 3), dtype=np.int64)
         a["counts"] = np.zeros(m, dtype=np.int64)
         a["row_start"] = np.zeros(m + 1, dtype=np.int64)
