@@ -490,6 +490,8 @@ def test_the_near_list_leaves_a_run_bit_identical(parallel, tmp_path):
     assert np.array_equal(near.a["tstart"], whole.a["tstart"])
     assert np.array_equal(near.a["tlist"][:npairs], whole.a["tlist"][:npairs])
     assert near.energy() == whole.energy()
+    with pytest.raises(ValueError, match="near_margin must be positive"):
+        whole.near_margin = 0.0
 
 
 def _hedgehog(n=300):

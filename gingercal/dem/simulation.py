@@ -55,8 +55,10 @@ _TRIGGER = ("cbox", "cclear", "sclear")
 #: Scratch of the vectorised pair and wall kernels, one row a thread (forces.pair_forces_spheres,
 #: forces.sphere_forces_kick_spheres); made anew on restore (the thread count may differ), not in checkpoints.
 _SCRATCH = ("pbuf", "ibuf")
-#: The near list's slot in the pair list of each of its pairs and the spheres' displacements when it was made
-#: (stepper.run_steps makes it at the start of every call): not in checkpoints, made anew on restore.
+#: The near list's slot in the pair list of each of its pairs, the spheres' displacements when it was made, and its
+#: margin with the steps a list should last (stepper.run_steps makes the list at the start of every call): not in
+#: checkpoints, made anew on restore (the margin then starts from its default again; the trajectory does not depend
+#: on it).
 _NEAR = ("near_op", "near_disp", "near_state")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
@@ -358,6 +360,9 @@ class Simulation:
 
     @near_margin.setter
     def near_margin(self, value: float) -> None:
+        value = float(value)
+        if not value > 0.0:  # a margin of 0 or less would leave touching pairs out (NaN fails this too)
+            raise ValueError(f"near_margin must be positive (m) or math.inf, got {value}")
         self.a["near_state"][0] = value
 
     @staticmethod

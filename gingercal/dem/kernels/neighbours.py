@@ -696,7 +696,7 @@ def wall_reach(x, body_pivot, reach):
 
 
 # -- the near list: the listed pairs that can touch before the spheres move another margin -------------------
-# The vectorised pair kernel computes every pair it is given in full, touching or not, and 35-45 % of a Verlet
+# The vectorised pair kernel computes every pair it is given in full, touching or not, and 43-69 % of a Verlet
 # list's pairs (skin 4 mm, spheres of 10 mm) do not touch.  The stepping loop therefore hands it a sub-list of
 # the listed pairs closer than a small margin, made again whenever the spheres may have moved the margin
 # (stepper.run_steps).  A pair left out does not touch until then, and a pair that does not touch adds exact zeros
