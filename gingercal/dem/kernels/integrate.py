@@ -320,7 +320,6 @@ def needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
     return rel > skin * skin
 
 
-
 @noalias
 @njit(**NJIT)
 def _near_scan(n, cdisp, box, cclear, wdisp, near_disp):
@@ -379,8 +378,8 @@ def needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin):
     """:func:`needs_rebuild` (2: the same decision) or else whether two spheres may have approached by 0.99
     ``margin`` or more since the near list was made (1; 0: neither), for a system of single spheres at their
     clumps' centres, whose ``cbox`` rows are their displacement vectors since the last build twice: their
-    displacement since the near list is ``cbox[c, :3] - near_disp[c]`` (neighbours.near_fill; the same bound of
-    the approach, 1 % kept against round-off).  One vectorised pass for both (~0.4 of the serial loop's time).
+    displacement since the near list is ``cbox[c, :3] - near_disp[c]`` (``near_disp`` written by stepper.near_list;
+    the same bound of the approach, 1 % kept against round-off).  One vectorised pass for both (~0.4 of the serial loop's time).
     """
     wall, best, e0, e1, e2, nbest, n0, n1, n2 = _near_scan(cdisp.shape[0], cdisp, cbox.reshape(-1), cclear, wdisp,
                                                           near_disp.reshape(-1))
