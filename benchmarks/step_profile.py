@@ -6,7 +6,9 @@ per-sphere completion with the wall contacts and the half kick. The parts run as
 the data where the one before left it), which timing one kernel on a frozen state does not reproduce: on two
 threads it also moves the state between the cores' caches. The cycles are shared out over the wall time of the
 run; the copy adds two counter reads a part a step (~0.1 µs). ``--rebuild`` does the same for the parts of one
-rebuild (``stepper.rebuild``), forced at every step.
+rebuild (``stepper.rebuild``), forced at every step. With walls at rest, the single spheres' completion also does the
+next step's kick, drift and placement and its share of the rebuild check (stepper.run_steps fuses them): their time
+is then in the completion's part ("+ fused"), and the first part is the walls' motion alone.
 
 Run:  .venv/bin/python benchmarks/step_profile.py [--scene s2] [--n 2000] [--at 12000] [--steps 3000] [--serial]
       [--rebuild] [--json PATH]
@@ -52,7 +54,7 @@ def _cycles(typingctx):
 
 
 STEP_PARTS = ("kick, drift, placement; walls move", "rebuild check and rebuilds", "near list check and near lists",
-              "pair forces", "sphere completion, walls, half kick")
+              "pair forces", "completion, walls, half kick (+ fused)")
 # the statements of run_steps' step loop that open each part after the first (source text, exact); the counter is
 # read at each one's indentation (the near list's part is the spheres' path's alone: zero on the general path)
 _STEP_MARKS = ("        wdisp = wall_displacement(", "        if sphere_pairs:\n", "            pair_forces_spheres(",

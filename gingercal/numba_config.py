@@ -102,3 +102,21 @@ def noalias(dispatcher):
 
     compiler._customize_flags = customize
     return dispatcher
+
+
+def clone(dispatcher, suffix: str, replace: dict | None = None, flags: dict | None = None):
+    """``dispatcher``'s function compiled again under its qualified name plus ``suffix`` (Numba's cache key), with
+    some of its globals replaced (``replace``: name -> object, a compile-time constant or another kernel) and
+    ``flags`` (:data:`NJIT` by default): a variant of a kernel without a second copy of its source."""
+    import types
+
+    from numba import njit
+
+    f = dispatcher.py_func
+    g = dict(f.__globals__)
+    g.update(replace or {})
+    new = types.FunctionType(f.__code__, g, f.__name__ + suffix, f.__defaults__, f.__closure__)
+    new.__qualname__ = f.__qualname__ + suffix
+    new.__module__ = f.__module__
+    new.__doc__ = f.__doc__
+    return njit(**(NJIT if flags is None else flags))(new)

@@ -494,6 +494,41 @@ def test_the_near_list_leaves_a_run_bit_identical(parallel, tmp_path):
         whole.near_margin = 0.0
 
 
+@pytest.mark.parametrize("parallel", [False, True])
+def test_stepping_on_from_the_completion_leaves_a_run_bit_identical(parallel, tmp_path):
+    # with walls that do not move, the spheres' completion of a step goes on to the next step's kick, drift,
+    # placement and its part of the rebuild check (stepper.run_steps); a step that ends with the NaN and speed check
+    # does not, so with check_interval = 1 no step does: both runs must end with the same bits, across calls,
+    # rebuilds and a restart
+    st, mats, walls = _single_sphere_pile()
+    sims = []
+    for interval in (100, 1):
+        sim = Simulation(st, mats, walls, EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model="cdt_liggghts",
+                                                         parallel=parallel, check_interval=interval))
+        for _ in range(3):
+            sim.run(250)
+        sims.append(sim)
+    fused, plain = sims
+    assert fused.near_lists == plain.near_lists  # the same checks' decisions (a restart resets the margin: not after)
+    fused.save_checkpoint(tmp_path / "c.npz")
+    fused = Simulation.load_checkpoint(tmp_path / "c.npz")
+    for sim in (fused, plain):
+        sim.run(300)
+    assert plain.fused_steps == 0 and fused.fused_steps > 900  # all but each call's last and the checks' steps
+    assert fused.rebuilds == plain.rebuilds > 3
+    for k in ("cpos", "cquat", "cvel", "cL", "cw", "sx", "cforce", "ctorque", "cbox", "esph", "wht", "row_start"):
+        assert np.array_equal(fused.a[k], plain.a[k]), k
+    npairs = int(plain.a["row_start"][-1])
+    for k in ("pair_j", "ht", "pair_f", "pair_tj"):
+        assert np.array_equal(fused.a[k][:npairs], plain.a[k][:npairs]), k
+    assert fused.energy() == plain.energy()
+    # a wall that moves: no step goes on from the one before
+    moving = Simulation(st, mats, walls, EngineSettings(gravity=(0.0, 0.0, -60.0), parallel=parallel))
+    moving.set_wall_motion(1, velocity=(0.0, 0.0, 0.01))
+    moving.run(200)
+    assert moving.fused_steps == 0
+
+
 def _hedgehog(n=300):
     # one large sphere (index 0: its row of the half list holds every pair) with n small ones on a shell
     # around it, pressed in, spinning: a row longer than PAIR_CHUNK, so chunks cut it
@@ -522,7 +557,7 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
     st, mats, walls = _single_sphere_pile() if scene == "pile" else _hedgehog()
     g = (0.0, 0.0, -60.0) if scene == "pile" else (0.0, 0.0, 0.0)
     sim = Simulation(st, mats, walls, EngineSettings(gravity=g, rolling_model=model, clip_tension=clip))
-    sim.run(1200 if scene == "pile" else 3)
+    sim.run(3 if scene == "hedgehog" else 1200)
     a = sim.a
     assert integrate.all_plain_spheres(a["csph"], a["cinertia"])
     npairs = int(a["row_start"][-1])
@@ -558,31 +593,36 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
             assert np.array_equal(got[k], plain[k]), k
 
 
-@pytest.mark.parametrize("scene", ["pile", "hedgehog"])
+@pytest.mark.parametrize("scene", ["pile", "planes", "hedgehog"])
 @pytest.mark.parametrize("model,clip", [("cdt", False), ("cdt_liggghts", False), ("cdt_liggghts", True)])
 def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(scene, model, clip):
     # single spheres with walls of planes and cylinders (or none) take forces.sphere_forces_kick_spheres (wall
     # contacts in chunks computed branch-free, then each sphere's sums and half kick); on the same state it must
     # give the bits of sphere_forces_kick_plain: the pile with contacts on the floor and the cylinder (lifted and
-    # turned; the floor tilts: moving walls do work) and slots out of reach, the hedgehog without walls
+    # turned; the floor tilts: moving walls do work) and slots out of reach, the pile on two planes alone (every
+    # chunk's slots on planes: forces.sphere_walls_chunk_planes), the hedgehog without walls
     import inspect
 
     from gingercal.dem.kernels import forces, integrate, stepper
     from gingercal.dem.kernels.wall_geometry import CYLINDER, PLANE
 
-    st, mats, walls = _single_sphere_pile() if scene == "pile" else _hedgehog()
+    st, mats, walls = _hedgehog() if scene == "hedgehog" else _single_sphere_pile()
+    floor = Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=2,
+                  motion=Motion(angular_velocity=(0.3, 0.0, 0.0), pivot=(0.0, 0.0, 0.0)))
     if scene == "pile":
-        walls = [Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), material=2,
-                       motion=Motion(angular_velocity=(0.3, 0.0, 0.0), pivot=(0.0, 0.0, 0.0))),
-                 Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1, material=2,
-                          motion=Motion(velocity=(0.0, 0.0, 0.25), angular_velocity=(0.0, 0.0, 4.0)))]
+        walls = [floor, Cylinder((0.0, 0.0, 0.05), (0.0, 0.0, 1.0), 0.03, 0.1, material=2,
+                                 motion=Motion(velocity=(0.0, 0.0, 0.25), angular_velocity=(0.0, 0.0, 4.0)))]
+    elif scene == "planes":
+        walls = [floor, Plane((0.037, 0.0, 0.0), (-1.0, 0.1, 0.0), material=2)]
     sim = Simulation(st, mats, walls, EngineSettings(gravity=(0.0, 0.0, -60.0), rolling_model=model, clip_tension=clip))
-    sim.run(1200 if scene == "pile" else 3)
+    sim.run(3 if scene == "hedgehog" else 1200)
     a = sim.a
     assert integrate.all_plain_spheres(a["csph"], a["cinertia"]) and forces.planes_and_cylinders(a["wall_type"])
     s = sim.settings
+    # drift False: the wall kernel stops after the half kick (the fused next step: test_stepping_on_...)
     scalars = dict(dt=sim.dt, model=s.rolling_code, clip=s.clip_tension, epsd_damping=0.0, rolling_hist=False,
-                   alpha=0.0, vref=1.0, kappa=1.0, gx=0.0, gy=0.0, gz=-60.0)
+                   alpha=0.0, vref=1.0, kappa=1.0, gx=0.0, gy=0.0, gz=-60.0, drift=False, wdisp=0.0,
+                   keys=a["near_keys"])
 
     def call(f, flat=()):
         f(*[scalars[k] if k in scalars else a[flat[k]].reshape(-1) if k in flat else a[k]
@@ -593,7 +633,8 @@ def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(sce
     written = ["sf", "st", "esph", "wht", "cvel", "cL", "cforce", "ctorque"]
     start = {k: a[k].copy() for k in written}
     flat = {"x": "sx", "cpos": "cpos", "cquat": "cquat", "v": "cvel", "w": "cw", "h": "wht", "cL": "cL",
-            "cforce": "cforce", "ctorque": "ctorque"}
+            "cforce": "cforce", "ctorque": "ctorque", "inertia": "cinertia", "sx_build": "sx_build", "box": "cbox",
+            "near_disp": "near_disp"}
     results = []
     for f in (stepper.sphere_forces_kick_plain, forces.sphere_forces_kick_spheres,
               stepper.run_steps_serial.py_func.__globals__["sphere_forces_kick_spheres"]):
@@ -609,6 +650,11 @@ def test_the_vectorised_sphere_wall_kernel_is_bit_identical_to_the_plain_one(sce
         kind = a["wall_type"][a["wall_k"][:nw]]
         assert (live & (kind == PLANE)).sum() > 10 and (live & (kind == CYLINDER)).sum() > 3 and (~live).sum() > 10
         assert np.abs(plain["esph"][:, 3] - start["esph"][:, 3]).max() > 0  # work of the moving walls
+    elif scene == "planes":
+        nw = int(a["wall_start"][-1])
+        live = a["wact"][:nw] == 1
+        assert np.all(a["wall_type"] == PLANE) and live.sum() > 20 and (~live).sum() > 5
+        assert np.abs(plain["esph"][:, 3] - start["esph"][:, 3]).max() > 0
     else:
         assert a["wall_type"].shape[0] == 0 and sim.contact_count() > 100
     for got in results[1:]:

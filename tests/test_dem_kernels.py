@@ -441,6 +441,33 @@ def test_needs_rebuild_near_decides_the_rebuild_and_the_near_list():
             1 if min(4 * np.max(np.sum(e * e, 1)), np.sum(np.ptp(e, axis=0) ** 2)) > (0.99 * mg) ** 2 else 0)
         assert needs_rebuild_near(cdisp, np.concatenate([d, d], 1), clear, wd, sk, nd, mg) == want
 
+
+def test_the_check_from_blocks_keys_decides_as_the_whole_pass():
+    # the fused completion and integrator (stepper.run_steps) writes each block's keys (integrate.near_keys_block);
+    # needs_rebuild_keys reduces them: the decision of needs_rebuild_near over all the spheres, for any cut into
+    # blocks (empty ones too), and -1 when a block had clumps left to the general integrator
+    from gingercal.dem.kernels.integrate import NEAR_KEYS, near_keys_block, needs_rebuild_keys, needs_rebuild_near
+
+    decided = set()
+    for seed in range(60):
+        g = np.random.default_rng(100 + seed)
+        m = int(g.integers(1, 400))
+        sk, mg, wd = 10.0 ** g.uniform(-3.5, -2), 10.0 ** g.uniform(-4, -2.5), g.choice([0.0, 0.002])
+        d = g.normal(size=(m, 3)) * 10.0 ** g.uniform(-5.5, -2.5)
+        nd = d + g.normal(size=(m, 3)) * mg * g.uniform(0.02, 1.0)  # near the margin: lists made or not
+        clear = g.uniform(0.0005, 0.01, m)
+        cdisp, cbox = np.sum(d * d, 1), np.concatenate([d, d], 1)
+        want = needs_rebuild_near(cdisp, cbox, clear, wd, sk, nd, mg)
+        cuts = np.sort(np.concatenate([[0, m], g.integers(0, m + 1, 7)]))
+        keys = np.full((8, NEAR_KEYS), -7, dtype=np.int64)  # every cell written
+        for b in range(8):
+            near_keys_block(b, cuts[b], cuts[b + 1], 0, cdisp, cbox.reshape(-1), clear, wd, nd.reshape(-1), keys)
+        assert needs_rebuild_keys(keys, sk, mg) == want
+        decided.add(int(want))
+        near_keys_block(int(g.integers(0, 8)), 0, 0, 2, cdisp, cbox.reshape(-1), clear, wd, nd.reshape(-1), keys)
+        assert needs_rebuild_keys(keys, sk, mg) == -1
+    assert decided == {0, 1, 2}
+
 # -- wall geometry ------------------------------------------------------------------------------
 
 

@@ -12,7 +12,8 @@ import numpy as np
 
 from gingercal.dem.contact_params import MaterialTable, PairSpec, SolidSpec
 from gingercal.dem.kernels.energy import elastic_energy
-from gingercal.dem.kernels.forces import PAIR_CHUNK, WALL_COLUMNS
+from gingercal.dem.kernels.forces import PAIR_CHUNK, WALL_BLOCKS, WALL_COLUMNS
+from gingercal.dem.kernels.integrate import NEAR_KEYS
 from gingercal.dem.kernels.stepper import (GROW, NAN, NEAR_FRACTION, NEAR_STEPS, OK, RUNAWAY, run_steps,
                                            run_steps_serial)
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
@@ -56,10 +57,10 @@ _TRIGGER = ("cbox", "cclear", "sclear")
 #: forces.sphere_forces_kick_spheres); made anew on restore (the thread count may differ), not in checkpoints.
 _SCRATCH = ("pbuf", "ibuf")
 #: The near list's slot in the pair list of each of its pairs, the spheres' displacements when it was made, and its
-#: margin with the steps a list should last (stepper.run_steps makes the list at the start of every call): not in
-#: checkpoints, made anew on restore (the margin then starts from its default again; the trajectory does not depend
-#: on it).
-_NEAR = ("near_op", "near_disp", "near_state")
+#: margin with the steps a list should last (stepper.run_steps makes the list at the start of every call), and the
+#: scratch of the next step's rebuild check (near_keys): not in checkpoints, made anew on restore (the margin then
+#: starts from its default again; the trajectory does not depend on it).
+_NEAR = ("near_op", "near_disp", "near_state", "near_keys")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
@@ -179,6 +180,7 @@ class Simulation:
             self.a["near_op"] = np.zeros(self.a["pair_j"].shape[0], dtype=np.int32)
             self.a["near_disp"] = np.zeros((m, 3))
             self.a["near_state"] = self._near_state(float(_restore["skin"]))
+            self.a["near_keys"] = self._near_keys()
             self._inv = self._input_index(self.a["order"])
             tab = materials.arrays()
             for k in _TABLE:  # a checkpoint from before cohesion and speed-dependent restitution
@@ -190,7 +192,7 @@ class Simulation:
             self.time0 = float(_restore["time0"])
             self.skin = float(_restore["skin"])
             self.rebuilds = int(_restore["rebuilds"])
-            self._info = np.zeros(9, dtype=np.int64)  # a checkpoint from before the near list's count holds 8
+            self._info = np.zeros(10, dtype=np.int64)  # a checkpoint from before the near list's count holds 8
             info = np.array(_restore["info"], dtype=np.int64)
             self._info[: info.shape[0]] = info
             self.near_lists = int(self._info[8])
@@ -213,7 +215,7 @@ class Simulation:
         self.a = self._allocate(state, w)
         self.a["order"] = order
         self._inv = self._input_index(order)
-        self._info = np.zeros(9, dtype=np.int64)
+        self._info = np.zeros(10, dtype=np.int64)
         self._info[6] = 1
         self._call(0)
 
@@ -313,6 +315,7 @@ class Simulation:
         a["sx_build"] = np.zeros((m, 3))
         a["near_disp"] = np.zeros((m, 3))
         a["near_state"] = self._near_state(self.skin)
+        a["near_keys"] = self._near_keys()
         a["sf"] = np.zeros((m, 3))
         a["st"] = np.zeros((m, 3))
         a["esph"] = np.zeros((m, 4))
@@ -352,6 +355,11 @@ class Simulation:
         # the near list's margin (m) and the steps a list should last (stepper.run_steps, which adapts the margin)
         return np.array([NEAR_FRACTION * skin, NEAR_STEPS])
 
+    @staticmethod
+    def _near_keys() -> np.ndarray:
+        # the rebuild check's keys of each block of the fused completion and integrator (stepper.run_steps)
+        return np.zeros((WALL_BLOCKS, NEAR_KEYS), dtype=np.int64)
+
     @property
     def near_margin(self) -> float:
         """The margin of the spheres' near list now, m (stepper.run_steps adapts it to the motion); setting it to
@@ -364,6 +372,12 @@ class Simulation:
         if not value > 0.0:  # a margin of 0 or less would leave touching pairs out (NaN fails this too)
             raise ValueError(f"near_margin must be positive (m) or math.inf, got {value}")
         self.a["near_state"][0] = value
+
+    @property
+    def fused_steps(self) -> int:
+        """Steps whose half kick, drift and placement the spheres' completion of the step before did (stepper.run_steps:
+        with walls that do not move)."""
+        return int(self._info[9])
 
     @staticmethod
     def _trigger_arrays(n: int, m: int, skin: float) -> dict[str, np.ndarray]:

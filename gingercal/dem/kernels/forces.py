@@ -27,6 +27,7 @@ from gingercal.dem.kernels.contact_law import (
     with_cohesion,
 )
 from gingercal.dem.kernels.fmath import U1, U2, U3, U4, U5, U6, U7, U8, U9
+from gingercal.dem.kernels.integrate import kick_drift_place_block, near_keys_block
 from gingercal.dem.kernels.neighbours import ROW_BLOCKS, row_block
 from gingercal.dem.kernels.rotation import quat_rotate_inv
 from gingercal.dem.kernels.wall_geometry import (
@@ -35,11 +36,12 @@ from gingercal.dem.kernels.wall_geometry import (
     SPHERE,
     TRIANGLE,
     closest,
+    plane_only,
     plane_or_cylinder,
     to_reference,
     to_world,
 )
-from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
+from gingercal.numba_config import NJIT, NJIT_PARALLEL, clone, noalias
 
 # False in the "plain" clones of the force kernels (stepper.py; a compile-time constant to Numba): the
 # optional laws (speed-dependent restitution, anisotropic friction, cohesion) and their tests are
@@ -767,6 +769,21 @@ def sphere_walls_chunk(q0, n, rows, x, sr, smat, cpos, v, w, wn, cmass, wall_k, 
         buf[U9 * _UCHUNK + k] = e_w
 
 
+# sphere_walls_chunk for chunks whose slots are all on planes (wall_geometry.plane_only): a floor under a pile, the
+# walls of a box; the same operations, without the cylinder's
+_sphere_wall_planes = clone(_sphere_wall, "_planes", {"plane_or_cylinder": plane_only}, dict(NJIT, inline="always"))
+sphere_walls_chunk_planes = noalias(clone(sphere_walls_chunk, "_planes", {"_sphere_wall": _sphere_wall_planes}))
+
+
+@njit(**NJIT)
+def _all_planes(q0, n, wall_k, wall_type):
+    # whether the slots q0 .. q0 + n - 1 are all on planes
+    for q in range(q0, q0 + n):
+        if wall_type[wall_k[q]] != PLANE:
+            return False
+    return True
+
+
 @noalias
 @njit(**NJIT)
 def kick_spheres(s0, s1, x, cpos, cquat, v, cmass, cL, cforce, ctorque, hdt, gx, gy, gz):
@@ -829,7 +846,8 @@ def planes_and_cylinders(wall_type):
 def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstart, tlist, pair_f, pair_tj, wall_start,
                                wall_k, h, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
                                body_pivot, body_vel, body_omega, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model,
-                               clip, dt, cL, cforce, ctorque, gx, gy, gz, pbuf, ibuf):
+                               clip, dt, cL, cforce, ctorque, gx, gy, gz, pbuf, ibuf, drift, inertia, sx_build, cdisp,
+                               box, cclear, near_disp, wdisp, keys):
     """:func:`sphere_forces_kick` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling, walls of infinite planes and
     cylinders only: :func:`planes_and_cylinders`) for a system whose clumps are all single spheres at their centres of
     mass, bit-identical to it.
@@ -842,6 +860,13 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
     pair_forces_spheres); the kick writes the velocities through ``v`` too (the arrays of a parallel region are
     marked noalias: not through a second view of them). ``pbuf`` (threads, WALL_COLUMNS PAIR_CHUNK), ``ibuf``
     (threads, PAIR_CHUNK): the threads' scratch.
+
+    ``drift``: each block then goes on to the next step's half kick, drift and placement of its spheres
+    (integrate.kick_drift_place_block, as integrate.kick_drift_place_spheres steps them) while its data are in
+    its thread's cache, and writes its row of the next step's rebuild and near list check (integrate.near_keys_block
+    into ``keys``, with the walls' displacement ``wdisp`` at that step). ``inertia``, ``sx_build``, ``box``,
+    ``near_disp``: flat views of cinertia, sx_build, cbox and near_disp. The clumps the vectorised pass leaves to the
+    general code are counted in ``keys``, for the caller (integrate.kick_drift_left).
     """
     hdt = 0.5 * dt
     for blk in prange(WALL_BLOCKS):
@@ -864,10 +889,16 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
                         while wall_start[fill + 1] <= q + k:
                             fill += 1
                         rows[k] = fill
-                    sphere_walls_chunk(uint64(q), uint64(n), rows, x, sr, smat, cpos, v, w, cwn, cmass, wall_k, h,
-                                       wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
-                                       body_pivot, body_vel, body_omega, buf, E_star, G_star, beta, mu_s, mu_r, model,
-                                       clip, dt)
+                    if _all_planes(q, n, wall_k, wall_type):
+                        sphere_walls_chunk_planes(uint64(q), uint64(n), rows, x, sr, smat, cpos, v, w, cwn, cmass,
+                                                  wall_k, h, wact, wall_type, wall_body, wall_mat, wall_geom, body_rot,
+                                                  body_pivot0, body_pivot, body_vel, body_omega, buf, E_star, G_star,
+                                                  beta, mu_s, mu_r, model, clip, dt)
+                    else:
+                        sphere_walls_chunk(uint64(q), uint64(n), rows, x, sr, smat, cpos, v, w, cwn, cmass, wall_k, h,
+                                           wact, wall_type, wall_body, wall_mat, wall_geom, body_rot, body_pivot0,
+                                           body_pivot, body_vel, body_omega, buf, E_star, G_star, beta, mu_s, mu_r,
+                                           model, clip, dt)
                     cq = q
                     cend = q + n
                 if wact[q] == 0:
@@ -893,3 +924,7 @@ def sphere_forces_kick_spheres(x, sr, smat, cpos, cquat, v, w, cwn, cmass, tstar
             ctorque[3 * s + 1] = t1
             ctorque[3 * s + 2] = t2
         kick_spheres(uint64(s0), uint64(s1), x, cpos, cquat, v, cmass, cL, cforce, ctorque, hdt, gx, gy, gz)
+        if drift:
+            left = kick_drift_place_block(s0, s1, dt, cpos, cquat, v, cL, cmass, inertia, cforce, ctorque, w, cwn, x,
+                                          sx_build, cdisp, box)
+            near_keys_block(blk, s0, s1, left, cdisp, box, cclear, wdisp, near_disp, keys)

@@ -255,10 +255,38 @@ def kick_drift_place_spheres(cpos, cquat, cvel, cL, cmass, cinertia, cforce, cto
         hi = ((b + 1) * n) // SPHERE_BLOCKS
         if _kick_drift_place_spheres(uint64(lo), uint64(hi), dt, x, q, v, L, cmass, inertia, f, t, w, cwn, s, s0, cdisp,
                                      box) > 0:
-            for c in range(lo, hi):
-                if cdisp[c] < 0.0:
-                    _kick_drift_place_clump(c, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn,
-                                            csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
+            _left_to_general(lo, hi, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn, csph,
+                             clump_start, soffset, sx, sx_build, cdisp, cbox)
+
+
+@njit(**NJIT, inline="always")
+def _left_to_general(lo, hi, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn, csph, clump_start,
+                     soffset, sx, sx_build, cdisp, cbox):
+    # the clumps of lo .. hi - 1 that _kick_drift_place_spheres left (cdisp < 0) stepped by the general code
+    for c in range(lo, hi):
+        if cdisp[c] < 0.0:
+            _kick_drift_place_clump(c, h, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn, csph,
+                                    clump_start, soffset, sx, sx_build, cdisp, cbox)
+
+
+@noalias
+@njit(**NJIT)
+def kick_drift_place_block(lo, hi, dt, x, q, v, L, m, inertia, f, t, w, wn, sx, sx_build, disp, box):
+    """:func:`kick_drift_place_spheres`' vectorised pass for the spheres lo .. hi - 1 alone, on its flat views, for a
+    kernel that steps its block of spheres on (forces.sphere_forces_kick_spheres): a function of its own, compiled
+    with its arrays noalias, so that it vectorises wherever it is called.  Returns the clumps left to the general code
+    (:func:`kick_drift_left`)."""
+    return _kick_drift_place_spheres(uint64(lo), uint64(hi), dt, x, q, v, L, m, inertia, f, t, w, wn, sx, sx_build,
+                                     disp, box)
+
+
+@njit(**NJIT)
+def kick_drift_left(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph, clump_start, soffset,
+                    sx, sx_build, cdisp, cbox):
+    """The clumps :func:`kick_drift_place_block` left (``cdisp`` < 0), stepped by the general code, as
+    :func:`kick_drift_place_spheres` steps them (serial: they are rare)."""
+    _left_to_general(0, cpos.shape[0], 0.5 * dt, dt, cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, cw, cwn,
+                     csph, clump_start, soffset, sx, sx_build, cdisp, cbox)
 
 
 @njit(**NJIT)
@@ -320,18 +348,24 @@ def needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
     return rel > skin * skin
 
 
+#: Columns of a block's row of near_keys (needs_rebuild_keys): the wall flag, then the 15 order keys of
+#: _near_scan_keys, then the count of the block's clumps that the vectorised integrator left to the general code
+NEAR_KEYS = 17
+
+
 @noalias
 @njit(**NJIT)
-def _near_scan(n, cdisp, box, cclear, wdisp, near_disp):
-    # needs_rebuild_near's pass over the spheres (flat views of cbox and near_disp), written for the loop vectoriser:
-    # the minima and maxima are reduced as order keys (fmath.order_key, exact), the wall flag as an integer
+def _near_scan_keys(lo, hi, cdisp, box, cclear, wdisp, near_disp):
+    # needs_rebuild_near's pass over the spheres lo .. hi - 1 (flat views of cbox and near_disp), written for the loop
+    # vectoriser: the minima and maxima are reduced as order keys (fmath.order_key, exact, so that blocks reduced
+    # apart and then together give the same keys), the wall flag as an integer
     big = order_key(math.inf)
     small = order_key(-math.inf)
     best = nbest = order_key(0.0)
     lo0 = lo1 = lo2 = nlo0 = nlo1 = nlo2 = big
     hi0 = hi1 = hi2 = nhi0 = nhi1 = nhi2 = small
     wall = 0
-    for c in range(uint64(n)):
+    for c in range(uint64(lo), uint64(hi)):
         c3 = c * U3
         c6 = c3 + c3
         d = cdisp[c]
@@ -368,9 +402,24 @@ def _near_scan(n, cdisp, box, cclear, wdisp, near_disp):
         k = order_key(e2)
         nlo2 = k if k < nlo2 else nlo2
         nhi2 = k if k > nhi2 else nhi2
-    return (wall, from_key(best), from_key(hi0) - from_key(lo0), from_key(hi1) - from_key(lo1),
-            from_key(hi2) - from_key(lo2), from_key(nbest), from_key(nhi0) - from_key(nlo0),
-            from_key(nhi1) - from_key(nlo1), from_key(nhi2) - from_key(nlo2))
+    return wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2
+
+
+@njit(**NJIT, inline="always")
+def _near_decision(wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2, skin, margin):
+    # needs_rebuild_near's decision from the keys of all the spheres
+    if wall:
+        return 2
+    e0 = from_key(hi0) - from_key(lo0)
+    e1 = from_key(hi1) - from_key(lo1)
+    e2 = from_key(hi2) - from_key(lo2)
+    if min(4.0 * from_key(best), e0 * e0 + e1 * e1 + e2 * e2) > skin * skin:
+        return 2
+    n0 = from_key(nhi0) - from_key(nlo0)
+    n1 = from_key(nhi1) - from_key(nlo1)
+    n2 = from_key(nhi2) - from_key(nlo2)
+    lim = 0.99 * margin
+    return 1 if min(4.0 * from_key(nbest), n0 * n0 + n1 * n1 + n2 * n2) > lim * lim else 0
 
 
 @njit(**NJIT)
@@ -381,14 +430,54 @@ def needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin):
     displacement since the near list is ``cbox[c, :3] - near_disp[c]`` (``near_disp`` written by stepper.near_list;
     the same bound of the approach, 1 % kept against round-off).  One vectorised pass for both (~0.4 of the serial loop's time).
     """
-    wall, best, e0, e1, e2, nbest, n0, n1, n2 = _near_scan(cdisp.shape[0], cdisp, cbox.reshape(-1), cclear, wdisp,
-                                                          near_disp.reshape(-1))
-    if wall:
-        return 2
-    if min(4.0 * best, e0 * e0 + e1 * e1 + e2 * e2) > skin * skin:
-        return 2
-    lim = 0.99 * margin
-    return 1 if min(4.0 * nbest, n0 * n0 + n1 * n1 + n2 * n2) > lim * lim else 0
+    k = _near_scan_keys(0, cdisp.shape[0], cdisp, cbox.reshape(-1), cclear, wdisp, near_disp.reshape(-1))
+    return _near_decision(k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13], k[14],
+                          skin, margin)
+
+
+@njit(**NJIT, inline="always")
+def near_keys_block(row, lo, hi, left, cdisp, box, cclear, wdisp, near_disp, keys):
+    """Row ``row`` of ``keys`` (NEAR_KEYS columns, int64) for the spheres lo .. hi - 1: the keys of
+    :func:`needs_rebuild_near`'s pass over them, and ``left`` (clumps the vectorised integrator left to the general
+    code: their keys are not computed, and :func:`needs_rebuild_keys` refuses the rows)."""
+    keys[row, 16] = left
+    if left > 0:
+        return
+    k = _near_scan_keys(lo, hi, cdisp, box, cclear, wdisp, near_disp)
+    for c in range(15):
+        keys[row, c] = k[c]
+
+
+@njit(**NJIT)
+def needs_rebuild_keys(keys, skin, margin):
+    """:func:`needs_rebuild_near`'s decision from the rows of :func:`near_keys_block` of blocks that together cover
+    every sphere once (the same decision: the keys reduce exactly in any grouping); -1 when a block has clumps left to
+    the general integrator (its keys are not there: call needs_rebuild_near)."""
+    best = nbest = keys[0, 1]
+    wall = 0
+    lo0, lo1, lo2, hi0, hi1, hi2 = keys[0, 2], keys[0, 3], keys[0, 4], keys[0, 5], keys[0, 6], keys[0, 7]
+    nlo0, nlo1, nlo2, nhi0, nhi1, nhi2 = keys[0, 9], keys[0, 10], keys[0, 11], keys[0, 12], keys[0, 13], keys[0, 14]
+    nbest = keys[0, 8]
+    for b in range(keys.shape[0]):
+        if keys[b, 16] > 0:
+            return -1
+        wall |= keys[b, 0]
+        best = max(best, keys[b, 1])
+        lo0 = min(lo0, keys[b, 2])
+        lo1 = min(lo1, keys[b, 3])
+        lo2 = min(lo2, keys[b, 4])
+        hi0 = max(hi0, keys[b, 5])
+        hi1 = max(hi1, keys[b, 6])
+        hi2 = max(hi2, keys[b, 7])
+        nbest = max(nbest, keys[b, 8])
+        nlo0 = min(nlo0, keys[b, 9])
+        nlo1 = min(nlo1, keys[b, 10])
+        nlo2 = min(nlo2, keys[b, 11])
+        nhi0 = max(nhi0, keys[b, 12])
+        nhi1 = max(nhi1, keys[b, 13])
+        nhi2 = max(nhi2, keys[b, 14])
+    return _near_decision(wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2, skin,
+                          margin)
 
 
 @njit(**NJIT)

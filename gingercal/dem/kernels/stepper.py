@@ -4,13 +4,12 @@ Status codes written to ``info[1]``: 0 done, 1 a rebuild needs more pair / wall-
 (``info[3]``, ``info[4]``, ``info[7]`` give the sizes; nothing was modified, the caller grows the arrays and
 resumes the same step with ``info[5] = 1``), 2 a NaN appeared, 3 a clump exceeded ``max_speed``.
 ``info[0]`` counts the steps completed, ``info[2]`` the rebuilds, ``info[8]`` the near lists made
-(neighbours.near_fill).
+(neighbours.near_fill), ``info[9]`` the steps whose kick, drift and placement the step before did (run_steps).
 """
 
 from __future__ import annotations
 
 import math
-import types
 
 from numba import njit
 
@@ -25,10 +24,12 @@ from gingercal.dem.kernels.forces import (
 )
 from gingercal.dem.kernels.integrate import (
     all_plain_spheres,
+    kick_drift_left,
     kick_drift_place,
     kick_drift_place_spheres,
     move_wall_bodies,
     needs_rebuild,
+    needs_rebuild_keys,
     needs_rebuild_near,
     place_spheres,
     wall_displacement,
@@ -58,7 +59,7 @@ from gingercal.dem.kernels.neighbours import (
     wall_scan_once,
     wall_sphere_grid,
 )
-from gingercal.numba_config import NJIT, NJIT_PARALLEL, noalias
+from gingercal.numba_config import NJIT, NJIT_PARALLEL, clone, noalias
 
 OK, GROW, NAN, RUNAWAY = 0, 1, 2, 3
 
@@ -247,6 +248,14 @@ def whole_list(n, row_start, pair_j, pair_i, near_op, near_ht, ht, pair_f, pair_
 
 
 @njit(**NJIT, inline="always")
+def _any_positive_column(table, c):
+    for a in range(table.shape[0]):
+        if table[a, c] > 0:
+            return True
+    return False
+
+
+@njit(**NJIT, inline="always")
 def _any_positive(table):
     for a in range(table.shape[0]):
         for b in range(table.shape[1]):
@@ -266,12 +275,14 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
               old_whr, wact, wscratch, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
               cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list, cbox, cclear, sclear,
-              pbuf, ibuf, near_op, near_disp, near_state, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution,
+              pbuf, ibuf, near_op, near_disp, near_state, near_keys, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution,
               rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
     ``near_state``: the near list's margin (m; math.inf: every listed pair, as without it, and no adaptation) and
     the steps a list should last (NEAR_STEPS); the margin reached is written back at the end.
+    ``near_keys`` (forces.WALL_BLOCKS, integrate.NEAR_KEYS) int64: the scratch of the fused completion and
+    integrator (below).
     ``info[5] == 1`` on entry resumes a step whose rebuild needed growth: its drift is not repeated.
     ``info[6] == 1`` forces a rebuild at the first step (after set-up or a change of walls).
     ``nsteps == 0`` only evaluates the forces of the current state (no motion, no history change
@@ -302,6 +313,22 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     cL_f = cL.reshape(-1)
     cforce_f = cforce.reshape(-1)
     ctorque_f = ctorque.reshape(-1)
+    cinertia_f = cinertia.reshape(-1)
+    sx_build_f = sx_build.reshape(-1)
+    cbox_f = cbox.reshape(-1)
+    near_disp_f = near_disp.reshape(-1)
+    # With walls that do not move, the spheres' completion of a step goes on, block by block, to the next step's
+    # half kick, drift and placement and its part of the next rebuild check while the block's data are in its thread's
+    # cache (forces.sphere_forces_kick_spheres' ``drift``): one parallel region and one serial pass over the spheres a
+    # step less, the same operations on the same values. Not at the last step of a call, nor at the steps that end
+    # with the NaN and speed check (which must see the state of their own step). ``drifted``: this step's integrator
+    # ran so.
+    static_walls = True
+    for b in range(body_vel.shape[0]):
+        for c in range(3):
+            if body_vel[b, c] != 0.0 or body_omega[b, c] != 0.0:
+                static_walls = False
+    drifted = False
     info[5] = 0
     prime = nsteps == 0
     if prime:
@@ -324,7 +351,9 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     old_ht_f = old_ht.reshape(-1)  # the near list's histories, flat
     for k in range(nsteps):
         if not (resume and k == 0):
-            if spheres:
+            if drifted:
+                pass  # the last step's completion stepped the spheres on
+            elif spheres:
                 kick_drift_place_spheres(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
                                          clump_start, soffset, sx, sx_build, cdisp, cbox)
             else:
@@ -335,7 +364,9 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         if force:
             check = 2
         elif sphere_pairs:
-            check = needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin)
+            check = needs_rebuild_keys(near_keys, skin, margin) if drifted else -1
+            if check < 0:
+                check = needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin)
         else:
             check = 2 if needs_rebuild(cdisp, cbox, cclear, wdisp, skin) else 0
         if check == 2:
@@ -381,11 +412,21 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                   mu_s, mu_r, cohesion, restitution, model, clip, epsd_damping, dt, rolling_hist,
                                   alpha, vref, kappa)
             if sphere_walls:
+                drifted = (static_walls and not prime and k + 1 < nsteps
+                           and (info[0] + 1) % check_interval != 0)
+                # the walls do not move: the next step's check sees the displacement they have now
+                wnext = wall_displacement(body_rot, body_pivot, build_rot, build_pivot, reach) if drifted else 0.0
                 sphere_forces_kick_spheres(sx_f, sr, smat, cpos_f, cquat_f, cvel_f, cw_f, cwn, cmass, tstart, tlist,
                                            pair_f, pair_tj, wall_start, wall_k, wht_f, wact, wall_type, wall_body,
                                            wall_mat, wall_geom, body_rot, body_pivot0, body_pivot, body_vel, body_omega,
                                            sf, st, esph, E_star, G_star, beta, mu_s, mu_r, model, clip, dt, cL_f,
-                                           cforce_f, ctorque_f, g0, g1, g2, pbuf, ibuf)
+                                           cforce_f, ctorque_f, g0, g1, g2, pbuf, ibuf, drifted, cinertia_f,
+                                           sx_build_f, cdisp, cbox_f, cclear, near_disp_f, wnext, near_keys)
+                if drifted:
+                    info[9] += 1
+                if drifted and _any_positive_column(near_keys, 16):  # the rare clumps that turned fast
+                    kick_drift_left(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
+                                    clump_start, soffset, sx, sx_build, cdisp, cbox)
             else:
                 sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
                                          tstart, tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type,
@@ -433,16 +474,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
 # compiled with the serial flags (prange runs as range); each gets its own qualified name so that
 # Numba's cache keeps the two compilations apart.
 
-def _clone(dispatcher, suffix, replace=None, flags=NJIT):
-    # the function under a new qualified name (Numba's cache key) with some of its globals replaced
-    f = dispatcher.py_func
-    g = dict(f.__globals__)
-    g.update(replace or {})
-    clone = types.FunctionType(f.__code__, g, f.__name__ + suffix, f.__defaults__, f.__closure__)
-    clone.__qualname__ = f.__qualname__ + suffix
-    clone.__module__ = f.__module__
-    clone.__doc__ = f.__doc__
-    return njit(**flags)(clone)
+_clone = clone
 
 
 def _serial(dispatcher, replace=None):

@@ -98,18 +98,24 @@ def _cylinder(g, x0, x1, x2, r, margin):
 
 
 @njit(**NJIT, inline="always")
-def plane_or_cylinder(kind, g, w, x0, x1, x2, r):
-    """:func:`closest` (margin 0) for element ``w`` of ``g`` (the (nw, 16) geometry rows) when it is a PLANE or a
-    CYLINDER, without branches (for the loop vectoriser): both are computed, as :func:`_plane` and :func:`_cylinder`
-    compute them, and the element's type picks one.  The feature is not returned (0 or 1 at a rim)."""
+def _along_axis(g, w, x0, x1, x2):
+    # x's offset from element w's point, its axis u (a plane's normal, a cylinder's axis) and the offset along u: a
+    # plane's signed distance, a cylinder's axial coordinate
     dx0 = x0 - g[w, 0]
     dx1 = x1 - g[w, 1]
     dx2 = x2 - g[w, 2]
     u0 = g[w, 3]
     u1 = g[w, 4]
     u2 = g[w, 5]
-    # plane: signed distance along its normal u
-    d = dx0 * u0 + dx1 * u1 + dx2 * u2
+    return dx0, dx1, dx2, u0, u1, u2, dx0 * u0 + dx1 * u1 + dx2 * u2
+
+
+@njit(**NJIT, inline="always")
+def plane_or_cylinder(kind, g, w, x0, x1, x2, r):
+    """:func:`closest` (margin 0) for element ``w`` of ``g`` (the (nw, 16) geometry rows) when it is a PLANE or a
+    CYLINDER, without branches (for the loop vectoriser): both are computed, as :func:`_plane` and :func:`_cylinder`
+    compute them, and the element's type picks one.  The feature is not returned (0 or 1 at a rim)."""
+    dx0, dx1, dx2, u0, u1, u2, d = _along_axis(g, w, x0, x1, x2)
     # cylinder: the axial coordinate s = d and the radial vector
     r0 = dx0 - d * u0
     r1 = dx1 - d * u1
@@ -129,6 +135,14 @@ def plane_or_cylinder(kind, g, w, x0, x1, x2, r):
     if mantle:
         return rho > 1e-300 and rho < R and gap < r + 0.0, gap, -r0 / rho, -r1 / rho, -r2 / rho
     return rho > 1e-300 and dr < r + 0.0, dr, v0 / dr, v1 / dr, v2 / dr
+
+
+@njit(**NJIT, inline="always")
+def plane_only(kind, g, w, x0, x1, x2, r):
+    """:func:`plane_or_cylinder` for an element that is a PLANE (``kind`` unread): its plane branch alone, the same
+    operations (the wall kernel's chunks whose slots are all planes skip the cylinder's square roots and divisions)."""
+    _dx0, _dx1, _dx2, u0, u1, u2, d = _along_axis(g, w, x0, x1, x2)
+    return (d < r + 0.0) and (d > -r), d, u0, u1, u2
 
 
 @njit(**NJIT, inline="always")
