@@ -453,11 +453,12 @@ def needs_rebuild_keys(keys, skin, margin):
     """:func:`needs_rebuild_near`'s decision from the rows of :func:`near_keys_block` of blocks that together cover
     every sphere once (the same decision: the keys reduce exactly in any grouping); -1 when a block has clumps left to
     the general integrator (its keys are not there: call needs_rebuild_near)."""
-    best = nbest = keys[0, 1]
+    big = order_key(math.inf)
+    small = order_key(-math.inf)
+    best = nbest = order_key(0.0)  # the start values of _near_scan_keys
+    lo0 = lo1 = lo2 = nlo0 = nlo1 = nlo2 = big
+    hi0 = hi1 = hi2 = nhi0 = nhi1 = nhi2 = small
     wall = 0
-    lo0, lo1, lo2, hi0, hi1, hi2 = keys[0, 2], keys[0, 3], keys[0, 4], keys[0, 5], keys[0, 6], keys[0, 7]
-    nlo0, nlo1, nlo2, nhi0, nhi1, nhi2 = keys[0, 9], keys[0, 10], keys[0, 11], keys[0, 12], keys[0, 13], keys[0, 14]
-    nbest = keys[0, 8]
     for b in range(keys.shape[0]):
         if keys[b, 16] > 0:
             return -1

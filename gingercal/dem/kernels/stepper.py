@@ -275,8 +275,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
               build_rot, build_pivot, reach, wcounts, wall_start, wall_k, wht, whr, old_wstart, old_wk, old_wht,
               old_whr, wact, wscratch, wplain, wsph, wsph_x, wgrid, wcell_of, wcell_start, wcell_list, wcell_xyz,
               cbr, cid, cgrid, ccell_of, ccell_start, ccell_list, ccell_xyz, cc_start, cc_list, cbox, cclear, sclear,
-              pbuf, ibuf, near_op, near_disp, near_state, near_keys, E_star, G_star, beta, mu_s, mu_r, cohesion, restitution,
-              rolling_hist, info):
+              pbuf, ibuf, near_op, near_disp, near_state, near_keys, E_star, G_star, beta, mu_s, mu_r, cohesion,
+              restitution, rolling_hist, info):
     """Advance the system by ``nsteps`` steps of ``dt`` (see the module docstring for ``info``).
 
     ``near_state``: the near list's margin (m; math.inf: every listed pair, as without it, and no adaptation) and
@@ -424,9 +424,9 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                            sx_build_f, cdisp, cbox_f, cclear, near_disp_f, wnext, near_keys)
                 if drifted:
                     info[9] += 1
-                if drifted and _any_positive_column(near_keys, 16):  # the rare clumps that turned fast
-                    kick_drift_left(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
-                                    clump_start, soffset, sx, sx_build, cdisp, cbox)
+                    if _any_positive_column(near_keys, 16):  # the rare clumps that turned fast
+                        kick_drift_left(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
+                                        clump_start, soffset, sx, sx_build, cdisp, cbox)
             else:
                 sphere_forces_kick_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
                                          tstart, tlist, pair_f, pair_tj, wall_start, wall_k, wht, whr, wact, wall_type,
