@@ -463,6 +463,7 @@ def test_the_check_from_blocks_keys_decides_as_the_whole_pass():
         for b in range(8):
             near_keys_block(b, cuts[b], cuts[b + 1], 0, cdisp, cbox.reshape(-1), clear, wd, nd.reshape(-1), keys)
         assert needs_rebuild_keys(keys, sk, mg) == want
+        assert needs_rebuild_keys(keys, sk, mg) == want  # the rows reduced into row 0 reduce to it again
         decided.add(int(want))
         near_keys_block(int(g.integers(0, 8)), 0, 0, 2, cdisp, cbox.reshape(-1), clear, wd, nd.reshape(-1), keys)
         assert needs_rebuild_keys(keys, sk, mg) == -1

@@ -348,9 +348,13 @@ def needs_rebuild(cdisp, cbox, cclear, wdisp, skin):
     return rel > skin * skin
 
 
-#: Columns of a block's row of near_keys (needs_rebuild_keys): the wall flag, then the 15 order keys of
-#: _near_scan_keys, then the count of the block's clumps that the vectorised integrator left to the general code
-NEAR_KEYS = 17
+#: Columns of a block's row of near_keys (needs_rebuild_keys): the wall flag and the 14 order keys of _near_scan_keys
+#: (columns 0 .. NEAR_LEFT - 1), then the count of the block's clumps that the vectorised integrator left to the
+#: general code (column NEAR_LEFT)
+NEAR_LEFT = 15
+NEAR_KEYS = NEAR_LEFT + 1
+# how each of those columns reduces over blocks: 0 or (the wall flag), 1 the largest key, -1 the least
+_KEY_REDUCE = (0, 1, -1, -1, -1, 1, 1, 1, 1, -1, -1, -1, 1, 1, 1)
 
 
 @noalias
@@ -440,45 +444,37 @@ def near_keys_block(row, lo, hi, left, cdisp, box, cclear, wdisp, near_disp, key
     """Row ``row`` of ``keys`` (NEAR_KEYS columns, int64) for the spheres lo .. hi - 1: the keys of
     :func:`needs_rebuild_near`'s pass over them, and ``left`` (clumps the vectorised integrator left to the general
     code: their keys are not computed, and :func:`needs_rebuild_keys` refuses the rows)."""
-    keys[row, 16] = left
+    keys[row, NEAR_LEFT] = left
     if left > 0:
         return
     k = _near_scan_keys(lo, hi, cdisp, box, cclear, wdisp, near_disp)
-    for c in range(15):
+    for c in range(NEAR_LEFT):
         keys[row, c] = k[c]
+
+
+@njit(**NJIT, inline="always")
+def _reduce_key(c, a, b):
+    # column c's keys a and b reduced (_KEY_REDUCE)
+    r = _KEY_REDUCE[c]
+    if r == 0:
+        return a | b
+    return max(a, b) if r > 0 else min(a, b)
 
 
 @njit(**NJIT)
 def needs_rebuild_keys(keys, skin, margin):
     """:func:`needs_rebuild_near`'s decision from the rows of :func:`near_keys_block` of blocks that together cover
-    every sphere once (the same decision: the keys reduce exactly in any grouping); -1 when a block has clumps left to
-    the general integrator (its keys are not there: call needs_rebuild_near)."""
-    big = order_key(math.inf)
-    small = order_key(-math.inf)
-    best = nbest = order_key(0.0)  # the start values of _near_scan_keys
-    lo0 = lo1 = lo2 = nlo0 = nlo1 = nlo2 = big
-    hi0 = hi1 = hi2 = nhi0 = nhi1 = nhi2 = small
-    wall = 0
+    every sphere once (the same decision: the keys reduce exactly in any grouping); the rows are reduced into row 0.
+    -1 when a block has clumps left to the general integrator (its keys are not there: call needs_rebuild_near)."""
     for b in range(keys.shape[0]):
-        if keys[b, 16] > 0:
+        if keys[b, NEAR_LEFT] > 0:
             return -1
-        wall |= keys[b, 0]
-        best = max(best, keys[b, 1])
-        lo0 = min(lo0, keys[b, 2])
-        lo1 = min(lo1, keys[b, 3])
-        lo2 = min(lo2, keys[b, 4])
-        hi0 = max(hi0, keys[b, 5])
-        hi1 = max(hi1, keys[b, 6])
-        hi2 = max(hi2, keys[b, 7])
-        nbest = max(nbest, keys[b, 8])
-        nlo0 = min(nlo0, keys[b, 9])
-        nlo1 = min(nlo1, keys[b, 10])
-        nlo2 = min(nlo2, keys[b, 11])
-        nhi0 = max(nhi0, keys[b, 12])
-        nhi1 = max(nhi1, keys[b, 13])
-        nhi2 = max(nhi2, keys[b, 14])
-    return _near_decision(wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2, skin,
-                          margin)
+    for b in range(1, keys.shape[0]):
+        for c in range(NEAR_LEFT):
+            keys[0, c] = _reduce_key(c, keys[0, c], keys[b, c])
+    return _near_decision(keys[0, 0], keys[0, 1], keys[0, 2], keys[0, 3], keys[0, 4], keys[0, 5], keys[0, 6],
+                          keys[0, 7], keys[0, 8], keys[0, 9], keys[0, 10], keys[0, 11], keys[0, 12], keys[0, 13],
+                          keys[0, 14], skin, margin)
 
 
 @njit(**NJIT)

@@ -23,6 +23,7 @@ from gingercal.dem.kernels.forces import (
     sphere_forces_kick_spheres,
 )
 from gingercal.dem.kernels.integrate import (
+    NEAR_LEFT,
     all_plain_spheres,
     kick_drift_left,
     kick_drift_place,
@@ -424,7 +425,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                            sx_build_f, cdisp, cbox_f, cclear, near_disp_f, wnext, near_keys)
                 if drifted:
                     info[9] += 1
-                    if _any_positive_column(near_keys, 16):  # the rare clumps that turned fast
+                    if _any_positive_column(near_keys, NEAR_LEFT):  # the rare clumps that turned fast
                         kick_drift_left(cpos, cquat, cvel, cL, cmass, cinertia, cforce, ctorque, dt, cw, cwn, csph,
                                         clump_start, soffset, sx, sx_build, cdisp, cbox)
             else:
