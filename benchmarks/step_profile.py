@@ -11,10 +11,13 @@ next step's kick, drift and placement and its share of the rebuild check (steppe
 is then in the completion's part ("+ fused"), and the first part is the walls' motion alone.
 
 Run:  .venv/bin/python benchmarks/step_profile.py [--scene s2] [--n 2000] [--at 12000] [--steps 3000] [--serial]
-      [--rebuild] [--json PATH]
+      [--rebuild] [--schedule] [--json PATH]
 
 S2 is run from the shared packing to step ``--at`` or a little past it (the schedule's calls end where its phases
-do; 12 000 of its 18 467 steps: a settled pile; 1: the start) and then profiled; S3 from its start.
+do; 12 000 of its 18 467 steps: a settled pile) and then profiled for ``--steps`` steps without the schedule: the walls
+go on as they were (from a step before the lift, the cylinder is never lifted). ``--schedule`` profiles the whole S2
+run instead, as benchmarks/peers.py times it (settling, the lift, the collapse and the settling after it, in calls of
+1000 steps; ``--at`` and ``--steps`` are then not used). S3 from its start.
 """
 
 from __future__ import annotations
@@ -136,14 +139,21 @@ def main(argv=None) -> int:
     ap.add_argument("--rolling", default="cdt_liggghts")
     ap.add_argument("--serial", action="store_true", help="gingercal's serial kernels (default: parallel)")
     ap.add_argument("--rebuild", action="store_true", help="also the parts of a rebuild (200 forced rebuilds)")
+    ap.add_argument("--schedule", action="store_true", help="S2: profile the whole run, lift and collapse included")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     if args.steps < 1 or args.at < 1:
         ap.error("--steps and --at must be at least 1")
+    if args.schedule and args.scene != "s2":
+        ap.error("--schedule is S2's (S3 is profiled from its start anyway)")
     with tempfile.TemporaryDirectory() as tmp:
-        sim = _scene(args, Path(tmp))
-        sim.settings = dataclasses.replace(sim.settings, parallel=not args.serial)
-        where = f"step {sim.step}" if args.scene == "s2" else "its start"
+        if args.schedule:
+            sim, meta, _ = peers.s2_simulation(args.n, args.seed, args.rolling, Path(tmp), parallel=not args.serial)
+            where = "its start, the whole schedule"
+        else:
+            sim = _scene(args, Path(tmp))
+            sim.settings = dataclasses.replace(sim.settings, parallel=not args.serial)
+            where = f"step {sim.step}" if args.scene == "s2" else "its start"
         print(f"{args.scene.upper()} from {where}, {'serial' if args.serial else 'parallel'} kernels: compiling the "
               f"profiled copy of run_steps (not cached)", flush=True)
         tt = np.zeros(len(STEP_PARTS), dtype=np.int64)
@@ -151,26 +161,31 @@ def main(argv=None) -> int:
         saved = simulation_module.run_steps, simulation_module.run_steps_serial
         simulation_module.run_steps = simulation_module.run_steps_serial = lambda *a: timed(*a, tt)
         try:
-            sim.run(20)
+            sim.run(1 if args.schedule else 20)
             tt[:] = 0
-            r0 = sim.rebuilds
+            r0, n0 = sim.rebuilds, sim.near_lists
             t0 = time.perf_counter()
-            sim.run(args.steps)
+            if args.schedule:
+                args.steps = sum(peers.s2_schedule(sim, meta, chunk=1000))
+            else:
+                sim.run(args.steps)
             wall = time.perf_counter() - t0
         finally:
             simulation_module.run_steps, simulation_module.run_steps_serial = saved
         per_step = wall / args.steps
         share = tt / tt.sum()
         m = int(sim.a["sr"].shape[0])
-        print(f"{m} spheres, {int(sim.a['row_start'][-1])} listed pairs, {sim.contact_count()} contacts, "
-              f"{sim.rebuilds - r0} rebuilds in {args.steps} steps: {per_step * 1e6:.1f} us a step "
-              f"({per_step / m:.3e} s per sphere-step)")
+        print(f"{m} spheres, {int(sim.a['row_start'][-1])} listed pairs, {sim.contact_count()} contacts at the end; "
+              f"{sim.rebuilds - r0} rebuilds and {sim.near_lists - n0} near lists in {args.steps} steps: "
+              f"{per_step * 1e6:.1f} us a step ({per_step / m:.3e} s per sphere-step)")
         rows = []
         for name, f in zip(STEP_PARTS, share):
             print(f"  {name:<40} {100 * f:5.1f} %  {per_step * f * 1e6:7.1f} us a step")
             rows.append({"part": name, "share": float(f), "us_per_step": float(per_step * f * 1e6)})
-        record = {"scene": args.scene, "spheres": m, "parallel": not args.serial, "start_step": args.at,
-                  "steps": args.steps, "us_per_step": per_step * 1e6, "rebuilds": sim.rebuilds - r0, "parts": rows}
+        record = {"scene": args.scene, "spheres": m, "parallel": not args.serial,
+                  "start_step": 1 if args.schedule else args.at, "schedule": args.schedule, "steps": args.steps,
+                  "us_per_step": per_step * 1e6, "rebuilds": sim.rebuilds - r0, "near_lists": sim.near_lists - n0,
+                  "parts": rows}
         if args.rebuild:
             kernel, names = _timed_rebuild(args.serial)
             a = sim.a
