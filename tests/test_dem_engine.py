@@ -440,17 +440,21 @@ def test_the_plain_force_kernels_equal_the_general_ones_with_the_optional_laws_o
         assert np.array_equal(general[k], plain[k]), k
 
 
-def _single_sphere_pile(seed=6, n=240):
+def _single_sphere_pile(seed=6, n=240, uniform=False):
     # single spheres only (every clump csph, isotropic: the vectorised kernels), two radii and two particle
-    # materials, dropped into a cylinder on a plane with some spin
+    # materials (uniform: one of each, as S2), dropped into a cylinder on a plane with some spin
     rng = np.random.default_rng(seed)
     g = (np.arange(7) - 3) * 0.0085
     pos = np.stack(np.meshgrid(g, g, np.arange(8) * 0.0085 + 0.005, indexing="ij"), -1).reshape(-1, 3)
     pos = pos[np.hypot(pos[:, 0], pos[:, 1]) < 0.026][:n]
     pos += rng.uniform(-0.0008, 0.0008, pos.shape)
     radii = np.where(rng.uniform(size=len(pos)) < 0.3, 0.0032, 0.004)
+    if uniform:
+        radii[:] = 0.004
     st = spheres(pos, radii, SOFT.density, velocities=rng.normal(0, 0.2, pos.shape), omega=rng.normal(0, 20.0, pos.shape))
     st.sphere_material[:] = (rng.uniform(size=len(pos)) < 0.5).astype(st.sphere_material.dtype)
+    if uniform:
+        st.sphere_material[:] = 0
     soft2 = SolidSpec("soft2", 1200.0, 2.0e7, 0.35)
     mats = MaterialTable((SOFT, soft2, STEEL), {(0, 0): PairSpec(0.5, 0.4, 0.2), (0, 1): PairSpec(0.4, 0.5, 0.1),
                                                (1, 1): PairSpec(0.3, 0.6, 0.3), (0, 2): PairSpec(0.5, 0.4, 0.2),
@@ -544,18 +548,19 @@ def _hedgehog(n=300):
     return st, table(mur=0.2), []
 
 
-@pytest.mark.parametrize("scene", ["pile", "hedgehog"])
+@pytest.mark.parametrize("scene", ["pile", "uniform", "hedgehog"])
 @pytest.mark.parametrize("model,clip", [("cdt", False), ("cdt_liggghts", False), ("cdt_liggghts", True)])
 def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(scene, model, clip):
     # a system of single spheres takes forces.pair_forces_spheres (chunks of PAIR_CHUNK pairs, computed
     # branch-free, then summed row by row); on the same state it must give the bits of pair_forces_plain,
-    # with chunks that cut rows, rows without pairs, listed pairs that do not touch
+    # with chunks that cut rows, rows without pairs, listed pairs that do not touch; spheres of one material and
+    # size (the uniform pile, S2) read the radius and mass once
     import inspect
 
     from gingercal.dem.kernels import forces, integrate, stepper
 
-    st, mats, walls = _single_sphere_pile() if scene == "pile" else _hedgehog()
-    g = (0.0, 0.0, -60.0) if scene == "pile" else (0.0, 0.0, 0.0)
+    st, mats, walls = _hedgehog() if scene == "hedgehog" else _single_sphere_pile(uniform=scene == "uniform")
+    g = (0.0, 0.0, 0.0) if scene == "hedgehog" else (0.0, 0.0, -60.0)
     sim = Simulation(st, mats, walls, EngineSettings(gravity=g, rolling_model=model, clip_tension=clip))
     sim.run(3 if scene == "hedgehog" else 1200)
     a = sim.a
@@ -565,16 +570,18 @@ def test_the_vectorised_sphere_pair_kernel_is_bit_identical_to_the_plain_one(sce
     assert npairs > 2 * forces.PAIR_CHUNK and 100 < sim.contact_count() < npairs
     # the stepping loop keeps each pair's row (what the vectorised kernel reads sphere i from)
     assert np.array_equal(a["pair_i"][:npairs], np.repeat(np.arange(rows.size), rows))
-    if scene == "pile":
-        assert (rows == 0).any()
-    else:
+    if scene == "hedgehog":
         assert rows[0] > forces.PAIR_CHUNK
+    else:
+        assert (rows == 0).any()
     s = sim.settings
-    # the pile has two particle materials (the tables gathered pair by pair), the hedgehog one (read once)
+    # the pile has two particle materials (the tables gathered pair by pair), the hedgehog and the uniform pile one
+    # (read once), and the uniform pile one radius and mass
     mat1 = int(forces.single_material(a["smat"]))
-    assert (mat1 < 0) == (scene == "pile")
+    uni = mat1 >= 0 and bool(forces.uniform_spheres(a["sr"], a["cmass"]))
+    assert (mat1 < 0) == (scene == "pile") and uni == (scene == "uniform")
     scalars = dict(dt=sim.dt, model=s.rolling_code, clip=s.clip_tension, epsd_damping=0.0, rolling_hist=False,
-                   alpha=0.0, vref=1.0, kappa=1.0, mat1=mat1)
+                   alpha=0.0, vref=1.0, kappa=1.0, mat1=mat1, uni=uni)
     flat = {"x": "sx", "v": "cvel", "w": "cw", "h": "ht", "pf": "pair_f", "ptj": "pair_tj"}
     written = ["ht", "pair_f", "pair_tj", "sf", "st", "esph"]
     start = {k: a[k].copy() for k in written}

@@ -236,6 +236,16 @@ _UCHUNK = np.uint64(PAIR_CHUNK)
 
 
 @njit(**NJIT)
+def uniform_spheres(sr, cmass):
+    """Whether every sphere has the radius and the clump mass of the first (a system of single spheres of one size:
+    sphere_pairs_chunk then reads them once)."""
+    for s in range(1, sr.shape[0]):
+        if sr[s] != sr[0] or cmass[s] != cmass[0]:
+            return False
+    return True
+
+
+@njit(**NJIT)
 def single_material(smat):
     """The material of every sphere when they share one, else -1."""
     for s in range(1, smat.shape[0]):
@@ -245,19 +255,30 @@ def single_material(smat):
 
 
 @njit(**NJIT, inline="always")
-def _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip, dt):
-    # pair p0 + k of sphere_pairs_chunk, with its material pair's E*, G*, β, μ_s and μ_r
+def _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model, clip, dt,
+                 uni, r0, m0):
+    # pair p0 + k of sphere_pairs_chunk, with its material pair's E*, G*, β, μ_s and μ_r; ``uni`` (a constant where
+    # it is inlined): every sphere has the radius r0 and the mass m0, which are then not gathered pair by pair (the
+    # same values, so the same bits; R* and m*, of loop constants, are computed once)
     p = p0 + k
     p3 = p + p + p
     i = pair_i[p]
     j = pair_j[p]
     i3 = uint64(i + i + i)
     j3 = uint64(j + j + j)
+    if uni:
+        r_i = r_j = r0
+        m_i = m_j = m0
+    else:
+        r_i = sr[i]
+        r_j = sr[j]
+        m_i = cmass[i]
+        m_j = cmass[j]
     dx = x[j3] - x[i3]
     dy = x[j3 + U1] - x[i3 + U1]
     dz = x[j3 + U2] - x[i3 + U2]
     d2 = dx * dx + dy * dy + dz * dz
-    rsum = sr[i] + sr[j]
+    rsum = r_i + r_j
     touch = d2 < rsum * rsum
     d = math.sqrt(d2)
     delta = rsum - d
@@ -265,8 +286,8 @@ def _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf,
     nx = dx * inv
     ny = dy * inv
     nz = dz * inv
-    ai = sr[i] - 0.5 * delta
-    aj = sr[j] - 0.5 * delta
+    ai = r_i - 0.5 * delta
+    aj = r_j - 0.5 * delta
     # both spheres at their clumps' centres: v = v_i - v_j + (ai ω_i + aj ω_j) × n
     g0 = ai * w[i3] + aj * w[j3]
     g1 = ai * w[i3 + U1] + aj * w[j3 + U1]
@@ -274,8 +295,8 @@ def _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf,
     v0 = v[i3] - v[j3] + (g1 * nz - g2 * ny)
     v1 = v[i3 + U1] - v[j3 + U1] + (g2 * nx - g0 * nz)
     v2 = v[i3 + U2] - v[j3 + U2] + (g0 * ny - g1 * nx)
-    Rs = sr[i] * sr[j] / rsum
-    ms = cmass[i] * cmass[j] / (cmass[i] + cmass[j])
+    Rs = r_i * r_j / rsum
+    ms = m_i * m_j / (m_i + m_j)
     fx, fy, fz, fne, e_d, e_f, h0, h1, h2 = hertz_mindlin(
         delta, nx, ny, nz, v0, v1, v2, Rs, ms, Es, Gs, b, mu, clip, dt,
         h[p3], h[p3 + U1], h[p3 + U2])
@@ -321,7 +342,7 @@ def _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf,
 @noalias
 @njit(**NJIT)
 def sphere_pairs_chunk(p0, n, pair_i, x, sr, smat, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star, G_star, beta,
-                       mu_s, mu_r, mat1, model, clip, dt):
+                       mu_s, mu_r, mat1, uni, model, clip, dt):
     """pair_forces' loop body for the pairs p0 .. p0 + n - 1 (uint64) of spheres that are their own clumps.
 
     Sphere i is clump i; ``pair_i[p]`` is the row of pair p (neighbours.row_owners); ``x``, ``v``, ``w``, ``h``,
@@ -332,7 +353,8 @@ def sphere_pairs_chunk(p0, n, pair_i, x, sr, smat, v, w, wn, cmass, pair_j, h, p
     forces.  Writes the pair's slots (h, pf, ptj) and, in ``buf``, column c of pair k at c PAIR_CHUNK + k:
     the torque on i (0-2) and the energies dissipated by damping, friction and rolling (3-5), for the row
     sums.  ``mat1`` >= 0: every sphere is of that material (the tables' values are read once, not gathered
-    pair by pair); -1: they differ.
+    pair by pair); -1: they differ.  ``uni`` (with ``mat1`` >= 0): every sphere has the same radius and mass
+    (:func:`uniform_spheres`), read once.
     """
     if mat1 >= 0:
         Es = E_star[mat1, mat1]
@@ -340,20 +362,27 @@ def sphere_pairs_chunk(p0, n, pair_i, x, sr, smat, v, w, wn, cmass, pair_j, h, p
         b = beta[mat1, mat1]
         mu = mu_s[mat1, mat1]
         mur = mu_r[mat1, mat1]
-        for k in range(n):
-            _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model,
-                         clip, dt)
+        if uni and n > 0:
+            r0 = sr[0]
+            m0 = cmass[0]
+            for k in range(n):
+                _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model,
+                             clip, dt, True, r0, m0)
+        else:
+            for k in range(n):
+                _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, Es, Gs, b, mu, mur, model,
+                             clip, dt, False, 0.0, 0.0)
     else:
         for k in range(n):
             mi = smat[pair_i[p0 + k]]
             mj = smat[pair_j[p0 + k]]
             _sphere_pair(k, p0, pair_i, x, sr, v, w, wn, cmass, pair_j, h, pf, ptj, buf, E_star[mi, mj], G_star[mi, mj],
-                         beta[mi, mj], mu_s[mi, mj], mu_r[mi, mj], model, clip, dt)
+                         beta[mi, mj], mu_s[mi, mj], mu_r[mi, mj], model, clip, dt, False, 0.0, 0.0)
 
 
 @njit(**NJIT_PARALLEL)
 def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, pair_i, h, pf, ptj, sf, st, esph, E_star,
-                        G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf):
+                        G_star, beta, mu_s, mu_r, mat1, uni, model, clip, dt, pbuf):
     """:func:`pair_forces` (the plain laws, ``cdt`` or ``cdt_liggghts`` rolling) for a system whose clumps are all
     single spheres at their centres of mass (integrate.all_plain_spheres), bit-identical to it.
 
@@ -363,7 +392,8 @@ def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, pair_i
     sphere_forces_kick_spheres) float64 is the scratch of each thread (numba.get_thread_id). ``x``, ``v``, ``w``,
     ``h``, ``pf``, ``ptj`` are flat views (``reshape(-1)``, made by the caller: made here, LLVM loses track of which
     argument each view is and gives up the vectorisation) of ``sx``, ``cvel``, ``cw``, ``ht`` (three columns of ξ),
-    ``pair_f`` and ``pair_tj``. ``mat1``: the one material of every sphere, or -1 (:func:`single_material`).
+    ``pair_f`` and ``pair_tj``. ``mat1``: the one material of every sphere, or -1 (:func:`single_material`); ``uni``:
+    every sphere of one radius and mass (:func:`uniform_spheres`).
     """
     for blk in prange(ROW_BLOCKS):
         tid = 0 if _SERIAL else get_thread_id()
@@ -378,7 +408,7 @@ def pair_forces_spheres(x, sr, smat, v, w, cwn, cmass, row_start, pair_j, pair_i
         while p < end:
             n = min(PAIR_CHUNK, end - p)
             sphere_pairs_chunk(uint64(p), uint64(n), pair_i, x, sr, smat, v, w, cwn, cmass, pair_j, h, pf, ptj, buf,
-                               E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt)
+                               E_star, G_star, beta, mu_s, mu_r, mat1, uni, model, clip, dt)
             for k in range(n):
                 r = pair_i[p + k]
                 while i < r:

@@ -19,6 +19,7 @@ from gingercal.dem.kernels.forces import (
     pair_forces_spheres,
     planes_and_cylinders,
     single_material,
+    uniform_spheres,
     sphere_forces_kick,
     sphere_forces_kick_spheres,
 )
@@ -303,6 +304,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     sphere_walls = sphere_pairs and wht.shape[1] == 3 and planes_and_cylinders(wall_type)
     # its flat views (the arrays do not change within a call), and the spheres' one material if they share one
     mat1 = single_material(smat)
+    uni = mat1 >= 0 and uniform_spheres(sr, cmass)
     sx_f = sx.reshape(-1)
     cvel_f = cvel.reshape(-1)
     cw_f = cw.reshape(-1)
@@ -405,7 +407,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
                                  near_op, old_ht, tstart, tlist, near_disp)
                 info[8] += 1
             pair_forces_spheres(sx_f, sr, smat, cvel_f, cw_f, cwn, cmass, old_start, old_j, pair_i, old_ht_f, pair_f_f,
-                                pair_tj_f, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, mat1, model, clip, dt, pbuf)
+                                pair_tj_f, sf, st, esph, E_star, G_star, beta, mu_s, mu_r, mat1, uni, model, clip, dt,
+                                pbuf)
         if plain:
             if not sphere_pairs:
                 pair_forces_plain(sx, sr, smat, sclump, cpos, cquat, cvel, cw, cwn, csph, cmass, cinertia,
