@@ -712,3 +712,18 @@ def test_row_blocks_cover_every_row_once_with_equal_work():
     first_half = work[:ROW_BLOCKS // 2].sum() / work.sum()
     assert abs(first_half - 0.5) < 0.01  # split by rows instead it would be ~0.75
     assert row_block(np.zeros(1, dtype=np.int64), 0, ROW_BLOCKS) == 0  # no rows
+
+
+def test_uniform_spheres_needs_one_radius_one_mass_and_a_clump_a_sphere():
+    # forces.uniform_spheres decides whether the vectorised pair kernel reads the radius and mass once: only for
+    # single spheres (a clump's mass array is shorter than the spheres') of one radius and one mass
+    from gingercal.dem.kernels.forces import uniform_spheres
+
+    r, m = np.full(6, 0.01), np.full(6, 0.004)
+    assert uniform_spheres(r, m)
+    assert not uniform_spheres(r, m[:2])  # clumps of three spheres
+    r2, m2 = r.copy(), m.copy()
+    r2[4] = 0.0099
+    m2[5] = 0.0041
+    assert not uniform_spheres(r2, m) and not uniform_spheres(r, m2)
+    assert uniform_spheres(r[:1], m[:1]) and uniform_spheres(r[:0], m[:0])

@@ -237,8 +237,10 @@ _UCHUNK = np.uint64(PAIR_CHUNK)
 
 @njit(**NJIT)
 def uniform_spheres(sr, cmass):
-    """Whether every sphere has the radius and the clump mass of the first (a system of single spheres of one size:
-    sphere_pairs_chunk then reads them once)."""
+    """Whether every sphere has the radius and the clump mass of the first, for a system of single spheres (one clump
+    a sphere, ``cmass`` as long as ``sr``) of one size: sphere_pairs_chunk then reads them once."""
+    if cmass.shape[0] != sr.shape[0]:
+        return False
     for s in range(1, sr.shape[0]):
         if sr[s] != sr[0] or cmass[s] != cmass[0]:
             return False

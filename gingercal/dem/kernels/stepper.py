@@ -304,7 +304,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     sphere_walls = sphere_pairs and wht.shape[1] == 3 and planes_and_cylinders(wall_type)
     # its flat views (the arrays do not change within a call), and the spheres' one material if they share one
     mat1 = single_material(smat)
-    uni = mat1 >= 0 and uniform_spheres(sr, cmass)
+    # and, for the vectorised pair kernel, whether they share one radius and mass too (a clump's mass is per clump)
+    uni = sphere_pairs and mat1 >= 0 and uniform_spheres(sr, cmass)
     sx_f = sx.reshape(-1)
     cvel_f = cvel.reshape(-1)
     cw_f = cw.reshape(-1)
