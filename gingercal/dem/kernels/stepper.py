@@ -19,9 +19,9 @@ from gingercal.dem.kernels.forces import (
     pair_forces_spheres,
     planes_and_cylinders,
     single_material,
-    uniform_spheres,
     sphere_forces_kick,
     sphere_forces_kick_spheres,
+    uniform_spheres,
 )
 from gingercal.dem.kernels.integrate import (
     NEAR_LEFT,
@@ -479,11 +479,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
 # compiled with the serial flags (prange runs as range); each gets its own qualified name so that
 # Numba's cache keeps the two compilations apart.
 
-_clone = clone
-
-
 def _serial(dispatcher, replace=None):
-    return _clone(dispatcher, "_serial", replace)
+    return clone(dispatcher, "_serial", replace)
 
 
 def _serial_noalias(dispatcher):
@@ -493,8 +490,8 @@ def _serial_noalias(dispatcher):
 
 
 # The force kernels without the optional laws (forces._OPTIONAL), parallel and serial
-pair_forces_plain = _clone(pair_forces, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
-sphere_forces_kick_plain = _clone(sphere_forces_kick, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
+pair_forces_plain = clone(pair_forces, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
+sphere_forces_kick_plain = clone(sphere_forces_kick, "_plain", {"_OPTIONAL": False}, NJIT_PARALLEL)
 
 
 _pair_scan_s = _serial(pair_scan)
@@ -515,6 +512,6 @@ run_steps_serial = _serial(run_steps, {
     "place_spheres": _serial(place_spheres),
     "pair_forces": _serial(pair_forces),
     "sphere_forces_kick": _serial(sphere_forces_kick),
-    "pair_forces_plain": _clone(pair_forces, "_plain_serial", {"_OPTIONAL": False}),
-    "sphere_forces_kick_plain": _clone(sphere_forces_kick, "_plain_serial", {"_OPTIONAL": False}),
+    "pair_forces_plain": clone(pair_forces, "_plain_serial", {"_OPTIONAL": False}),
+    "sphere_forces_kick_plain": clone(sphere_forces_kick, "_plain_serial", {"_OPTIONAL": False}),
 })
