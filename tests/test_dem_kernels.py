@@ -86,17 +86,21 @@ def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial):
     return status, args
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_pair_list_matches_brute_force(seed):
+@pytest.mark.parametrize("seed, far", [(0, True), (1, True), (2, True), (3, False), (4, False)])
+def test_pair_list_matches_brute_force(seed, far):
+    # far: a far cluster makes the grid hashed; without it the grid is dense (its scan tests every sphere of
+    # the 9 runs without a branch on the index or the distance: both must still decide as the brute force)
     rng = np.random.default_rng(seed)
     m = 300
     x = rng.uniform(0, 0.1, (m, 3))
-    x[:20] += 5.0  # a far cluster: the grid must still be bounded
+    if far:
+        x[:20] += 5.0  # a far cluster: the grid must still be bounded
     r = rng.uniform(0.002, 0.006, m)
     clump = np.sort(rng.integers(0, 200, m))
     skin = 0.002
     status, a = _rebuild(x, r, clump, skin)
     assert status == 0
+    assert (a["grid"][5] == 0) == far  # nx = 0: hashed
     got = [(i, int(a["pair_j"][p])) for i in range(m) for p in range(a["row_start"][i], a["row_start"][i + 1])]
     assert got == brute_pairs(x, r, clump, skin)
     # transposed index: for each j, the slots (i, j) in increasing i

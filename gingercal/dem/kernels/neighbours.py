@@ -120,16 +120,16 @@ def _sort_row(keys, lo, hi):
 @njit(**NJIT, inline="always")
 def _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim):
     # candidate j of the sphere at xi (radius ri): written to pair_j[base + k] (while base + k < lim)
-    # and counted when closer than the two radii and the skin; returns the new count
+    # and counted when closer than the two radii and the skin; returns the new count.  Without a
+    # branch on the outcome: the slot is written either way and kept only by the count's increment
+    # (the outcomes come in no order a branch predictor learns).
     dx = x[j, 0] - xi0
     dy = x[j, 1] - xi1
     dz = x[j, 2] - xi2
     cut = ri + r[j] + skin
-    if dx * dx + dy * dy + dz * dz < cut * cut:
-        if base + k < lim:
-            pair_j[base + k] = j
-        k += 1
-    return k
+    if base + k < lim:
+        pair_j[base + k] = j
+    return k + (dx * dx + dy * dy + dz * dz < cut * cut)
 
 
 @njit(**NJIT, inline="always")
@@ -155,8 +155,11 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
     if nx > 0:
         # dense grid: cells a0 - 1, a0, a0 + 1 of a row are consecutive, and so are their lists in
         # cell_list, so the 27 cells are 9 runs (S2 and S3 scans 17-24 % faster than cell by cell,
-        # docs/engine.md, Session 16).  A run is not sorted as a whole: its spheres below jlo are
-        # skipped one by one instead of ending the scan (S2 and S3 hold under one sphere a cell).
+        # docs/engine.md, Session 16).  A run is not sorted as a whole, and about half its spheres are
+        # below jlo in no order the branch predictor can learn: every candidate is measured and its
+        # index test folded into the distance test, without a branch (the slot base + k is written
+        # whatever the outcome and kept only by k's increment; S2 scans 0.67x the time serial, docs/engine.md,
+        # Session 28).  The same pairs in the same order.
         lo0 = max(i0 - 1, 0)
         hi0 = min(i0 + 1, nx - 1)
         for d2 in range(-1, 2):
@@ -170,9 +173,14 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                 row = nx * (a1 + ny * a2)
                 for q in range(cell_start[row + lo0], cell_start[row + hi0 + 1]):
                     j = cell_list[q]
-                    if j < jlo:
-                        continue
-                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
+                    dx = x[j, 0] - xi0
+                    dy = x[j, 1] - xi1
+                    dz = x[j, 2] - xi2
+                    cut = ri + r[j] + skin
+                    take = (dx * dx + dy * dy + dz * dz < cut * cut) & (j >= jlo)
+                    if base + k < lim:
+                        pair_j[base + k] = j
+                    k += take
         return k
     # hashed grid: bucket by bucket, each scanned from its end down to jlo
     for d2 in range(-1, 2):
