@@ -872,9 +872,15 @@ def test_a_checkpoint_from_before_the_scratch_arrays_continues_bit_identically(t
                                                      "a_ccell_of", "a_ccell_start", "a_ccell_list", "a_ccell_xyz",
                                                      "a_cc_start", "a_cc_list", "a_cbox", "a_cclear", "a_sclear")}
     old["a_tlist"] = old["a_tlist"][: old["a_pair_j"].shape[0]]
+    # ... and before the grid's arrays, the per-sphere counts and the input order were int32
+    int32 = ("cell_of", "cell_start", "cell_list", "cell_xyz", "counts", "tcount", "wcounts", "order")
+    assert all(sim.a[k].dtype == np.int32 for k in int32)
+    for k in int32:
+        old[f"a_{k}"] = old[f"a_{k}"].astype(np.int64)
     np.savez(tmp_path / "old.npz", **old)
     again = Simulation.load_checkpoint(tmp_path / "old.npz")
     assert again.a["tlist"].shape == sim.a["tlist"].shape and again.a["csph"].tolist() == sim.a["csph"].tolist()
+    assert all(again.a[k].dtype == np.int32 for k in int32)  # else every kernel compiles again for them
     sim.run(300)
     again.run(300)
     assert sim.rebuilds > 3

@@ -61,7 +61,7 @@ def axis_rot(k, phi):
 # -- neighbour search -------------------------------------------------------------------------
 
 
-def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial):
+def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial, **over):
     m = x.shape[0]
     z = lambda *s: np.zeros(s)  # noqa: E731
     zi = lambda *s: np.zeros(s, dtype=np.int64)  # noqa: E731
@@ -82,6 +82,7 @@ def _rebuild(x, r, clump, skin, cap=4000, kernel=rebuild_serial):
         wcell_list=zi(0), wcell_xyz=zi(0, 3), cpos=z(1, 3), clump_start=zi(2), cbr=z(0), cid=zi(0), cgrid=z(7),
         ccell_of=zi(0), ccell_start=zi(1), ccell_list=zi(0), ccell_xyz=zi(0, 3), cc_start=zi(1), cc_list=zi32(1),
         sclear=z(m), cclear=z(1), rolling_hist=False, info=info)
+    args.update(over)
     status = kernel(**args)
     return status, args
 
@@ -108,6 +109,27 @@ def test_pair_list_matches_brute_force(seed, far):
         slots = a["tlist"][a["tstart"][j]:a["tstart"][j + 1]]
         assert all(a["pair_j"][p] == j for p in slots)
         assert list(slots) == sorted(slots)
+
+
+def test_spheres_flown_beyond_the_int32_cell_range_are_still_paired():
+    # the engine stores cell coordinates in int32, clamped to 2^30 cells: two spheres 10^11 m away (7 10^12
+    # cells of 14 mm) share a clamped cell with a third far off in y, and the distance test sorts them out
+    rng = np.random.default_rng(7)
+    m = 60
+    x = rng.uniform(0, 0.05, (m, 3))
+    x[-3:] = [[1.0e11, 0.0, 0.0], [1.0e11 + 0.006, 0.0, 0.0], [1.0e11, 1.0e11, 0.0]]
+    r = np.full(m, 0.004)
+    clump = np.arange(m)
+    skin = 0.002
+    status, a = _rebuild(x, r, clump, skin, cell_xyz=np.zeros((m, 3), dtype=np.int32),
+                         cell_of=np.zeros(m, dtype=np.int32), cell_start=np.zeros(4 * m + 1, dtype=np.int32),
+                         cell_list=np.zeros(m, dtype=np.int32))
+    assert status == 0
+    assert a["grid"][5] == 0  # hashed
+    assert np.abs(a["cell_xyz"]).max() <= 2 ** 30
+    got = [(i, int(a["pair_j"][p])) for i in range(m) for p in range(a["row_start"][i], a["row_start"][i + 1])]
+    assert got == brute_pairs(x, r, clump, skin)
+    assert (m - 3, m - 2) in got
 
 
 def test_rebuild_reports_growth_without_touching_arrays():

@@ -35,6 +35,10 @@ SORT_MIN_SPHERES = 1000
 #: calls or restarted from a checkpoint re-sorts at the same steps): particles that flow (a pile spreading
 #: after the lift) scatter the set-up order, and the threads' shared cache lines come back (docs/engine.md).
 SORT_INTERVAL = 1000
+#: Cells a sphere of the spheres' grid (int32 each): the pair scan's grid is dense while the spheres'
+#: bounding box holds at most this many cells a sphere, else hashed into as many buckets (neighbours.grid_setup).
+#: 6 (8 until session 28: 8 bytes a sphere more): S2 at N = 8000 spreads to 3.9 cells a sphere, N = 2000 to 3.0.
+CELLS_PER_SPHERE = 6
 #: The Hertz contact at the largest expected impact speed must span at least this many steps.
 MIN_STEPS_PER_CONTACT = 20
 #: With ``broad_phase`` unset, the pair scan goes through the clumps' bounding spheres from this many

@@ -19,6 +19,7 @@ from gingercal.dem.kernels.stepper import (GROW, NAN, NEAR_FRACTION, NEAR_STEPS,
 from gingercal.dem.kernels.wall_geometry import SPHERE, TRIANGLE
 from gingercal.dem.settings import (
     BROAD_MIN_SPHERES_PER_CLUMP,
+    CELLS_PER_SPHERE,
     MIN_STEPS_PER_CONTACT,
     PARALLEL_MIN_SPHERES,
     SORT_INTERVAL,
@@ -61,6 +62,8 @@ _SCRATCH = ("pbuf", "ibuf")
 #: scratch of the next step's rebuild check (near_keys): not in checkpoints, made anew on restore (the margin then
 #: starts from its default again; the trajectory does not depend on it).
 _NEAR = ("near_op", "near_disp", "near_state", "near_keys")
+#: Integer arrays kept in int32 (4 bytes a sphere each); older checkpoints may hold them in int64.
+_INT32 = ("cell_of", "cell_start", "cell_list", "cell_xyz", "counts", "tcount", "wcounts", "order")
 _TABLE = ("E_star", "G_star", "beta", "mu_s", "mu_r", "cohesion", "restitution")
 
 
@@ -130,7 +133,7 @@ class Simulation:
     rayleigh_dt : float, s          of the smallest sphere
     warnings : list of str          time-step and contact-time warnings (also logged)
     step : int                      steps done
-    order : (n,) int64              input clump index of each engine clump (see below)
+    order : (n,) int32              input clump index of each engine clump (see below)
 
     From :data:`~gingercal.dem.settings.SORT_MIN_SPHERES` spheres up the engine numbers the clumps in
     spatial order at set-up and again every :data:`~gingercal.dem.settings.SORT_INTERVAL` steps
@@ -156,7 +159,10 @@ class Simulation:
                 self.a.update(self._wall_index(self.a["wall_type"], self.a["wall_geom"],
                                                float(self.a["sr"].max()) + float(_restore["skin"])))
             if "order" not in self.a:  # a checkpoint from before the spatial order: the input's
-                self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int64)
+                self.a["order"] = np.arange(self.a["cpos"].shape[0], dtype=np.int32)
+            for k in _INT32:  # a checkpoint from before these were int32 (else every kernel compiles again for it)
+                if k in self.a and self.a[k].dtype != np.int32:
+                    self.a[k] = self.a[k].astype(np.int32)
             m = self.a["sr"].shape[0]
             slots = self._arena_slots(self.a["pair_j"].shape[0], m)
             if self.a["tlist"].shape[0] < slots:  # a checkpoint from before tlist held the scan's arenas
@@ -208,9 +214,9 @@ class Simulation:
         self.time0 = 0.0
         self.rebuilds = 0
         self.near_lists = 0  # near lists made (stepper.run_steps; the spheres' path only)
-        order = np.arange(state.n_clumps, dtype=np.int64)
+        order = np.arange(state.n_clumps, dtype=np.int32)
         if self._sorted(state.n_spheres, state.n_clumps):
-            order = state.spatial_order(self._sort_cell(state.sphere_offset, state.sphere_radius))
+            order = state.spatial_order(self._sort_cell(state.sphere_offset, state.sphere_radius)).astype(np.int32)
             state = state.take(order)
         self.a = self._allocate(state, w)
         self.a["order"] = order
@@ -289,7 +295,7 @@ class Simulation:
         # cells of the dense grid (used while the spheres' bounding box holds at most this many cells:
         # a falling column of clumps, a pile in its cylinder) or hash buckets (a power of two below this);
         # none with the clumps' broad phase, which bins the clumps instead (~100 bytes a sphere saved)
-        ncell = max(64, 8 * m)
+        ncell = max(64, CELLS_PER_SPHERE * m)
         mg = m
         if self._broad(m, n):
             ncell = mg = 0
@@ -320,16 +326,17 @@ class Simulation:
         a["st"] = np.zeros((m, 3))
         a["esph"] = np.zeros((m, 4))
         a["grid"] = np.zeros(7)
-        # int32 (the largest index is below 8 m; 40 bytes a sphere less than int64); cell_xyz stays int64: a
-        # sphere flown far from the rest has cell coordinates no int32 may hold
+        # int32 (the largest index is below CELLS_PER_SPHERE m; 40 bytes a sphere less than int64), and so are the
+        # cell coordinates (clamped to 2^30 cells, neighbours.bin_spheres) and the per-sphere counts (pairs and
+        # wall candidates of a row, the transposed index's cursor: below the list's length)
         a["cell_of"] = np.zeros(mg, dtype=np.int32)
         a["cell_start"] = np.zeros(ncell + 1, dtype=np.int32)
         a["cell_list"] = np.zeros(mg, dtype=np.int32)
-        a["cell_xyz"] = np.zeros((mg, 3), dtype=np.int64)
-        a["counts"] = np.zeros(m, dtype=np.int64)
+        a["cell_xyz"] = np.zeros((mg, 3), dtype=np.int32)
+        a["counts"] = np.zeros(m, dtype=np.int32)
         a["row_start"] = np.zeros(m + 1, dtype=np.int64)
         a["old_start"] = np.zeros(m + 1, dtype=np.int64)
-        a["tcount"] = np.zeros(m, dtype=np.int64)
+        a["tcount"] = np.zeros(m, dtype=np.int32)
         a["tstart"] = np.zeros(m + 1, dtype=np.int64)
         self._alloc_pairs(a, cap_p, rolling_hist, hist_w)
         a.update({k: np.ascontiguousarray(v) for k, v in w.items()})
@@ -337,7 +344,7 @@ class Simulation:
         a["build_rot"] = w["body_rot"].copy()
         a["build_pivot"] = w["body_pivot"].copy()
         a["reach"] = np.zeros(nb)
-        a["wcounts"] = np.zeros(m, dtype=np.int64)
+        a["wcounts"] = np.zeros(m, dtype=np.int32)
         a["wall_start"] = np.zeros(m + 1, dtype=np.int64)
         a["old_wstart"] = np.zeros(m + 1, dtype=np.int64)
         self._alloc_walls(a, cap_w, rolling_hist, hist_w)
@@ -683,13 +690,13 @@ class Simulation:
 
     @property
     def order(self) -> np.ndarray:
-        """(n,) int64: the input-state index of each engine clump (the identity below SORT_MIN_SPHERES)."""
+        """(n,) int32: the input-state index of each engine clump (the identity below SORT_MIN_SPHERES)."""
         return self.a["order"]
 
     @staticmethod
     def _input_index(order: np.ndarray) -> np.ndarray | None:
         # argsort(order), or None for the identity (computed when the order changes: set-up, re-sort, restore)
-        return None if np.array_equal(order, np.arange(order.shape[0])) else np.argsort(order)
+        return None if np.array_equal(order, np.arange(order.shape[0])) else np.argsort(order).astype(np.int32)
 
     def input_index(self) -> np.ndarray | None:
         """The engine index of each input clump (``argsort(order)``), or None when the orders are the same."""
@@ -766,8 +773,8 @@ class Simulation:
         return int(np.count_nonzero(np.any(a["pair_f"][:npairs] != 0.0, axis=1)))
 
     def memory_bytes(self) -> int:
-        """Bytes held by the engine's arrays."""
-        return int(sum(v.nbytes for v in self.a.values()))
+        """Bytes held by the engine's arrays (the input index of each engine clump included)."""
+        return int(sum(v.nbytes for v in self.a.values())) + (0 if self._inv is None else int(self._inv.nbytes))
 
     # -- checkpoints -----------------------------------------------------------------------
 

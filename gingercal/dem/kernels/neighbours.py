@@ -62,6 +62,10 @@ def grid_setup(x, rmax, skin, cell_capacity, grid):
     grid[6] = 0.0
 
 
+#: Bound of the stored cell coordinates (bin_spheres): they fit int32 (12 bytes a sphere less than int64).
+CELL_LIMIT = float(1 << 30)
+
+
 @njit(**NJIT)
 def _bucket(i0, i1, i2, nb):
     # Teschner et al. (2003) spatial hash; nb is a power of two
@@ -71,8 +75,9 @@ def _bucket(i0, i1, i2, nb):
 @njit(**NJIT)
 def bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz):
     """Counting sort of the spheres into the cells (dense grid) or hash buckets of ``grid`` (serial, so the
-    order inside a cell or bucket is by index); ``cell_xyz`` (m, 3) int64 receives each sphere's integer
-    cell coordinates."""
+    order inside a cell or bucket is by index); ``cell_xyz`` (m, 3) int32 or int64 receives each sphere's
+    integer cell coordinates, clamped to +-CELL_LIMIT (a sphere flown 2^30 cells away shares its bucket with
+    others as far: the scans read the stored coordinates, and the distance test rejects them)."""
     m = x.shape[0]
     nb = int(grid[4])
     h = grid[3]
@@ -81,9 +86,9 @@ def bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz):
     for c in range(nb + 1):
         cell_start[c] = 0
     for s in range(m):
-        i0 = int((x[s, 0] - grid[0]) / h)
-        i1 = int((x[s, 1] - grid[1]) / h)
-        i2 = int((x[s, 2] - grid[2]) / h)
+        i0 = int(max(-CELL_LIMIT, min(CELL_LIMIT, (x[s, 0] - grid[0]) / h)))
+        i1 = int(max(-CELL_LIMIT, min(CELL_LIMIT, (x[s, 1] - grid[1]) / h)))
+        i2 = int(max(-CELL_LIMIT, min(CELL_LIMIT, (x[s, 2] - grid[2]) / h)))
         cell_xyz[s, 0] = i0
         cell_xyz[s, 1] = i1
         cell_xyz[s, 2] = i2
