@@ -112,12 +112,12 @@ def test_pair_list_matches_brute_force(seed, far):
 
 
 def test_spheres_flown_beyond_the_int32_cell_range_are_still_paired():
-    # the engine stores cell coordinates in int32, clamped to 2^30 cells: two spheres 10^11 m away (7 10^12
-    # cells of 14 mm) share a clamped cell with a third far off in y, and the distance test sorts them out
+    # the engine stores cell coordinates in int32, clamped to 2^30 cells: two touching spheres 10^11 m away in x
+    # (7 10^12 cells of 14 mm) share their clamped cell with a third twice as far, which the distance test sorts out
     rng = np.random.default_rng(7)
     m = 60
     x = rng.uniform(0, 0.05, (m, 3))
-    x[-3:] = [[1.0e11, 0.0, 0.0], [1.0e11 + 0.006, 0.0, 0.0], [1.0e11, 1.0e11, 0.0]]
+    x[-3:] = [[1.0e11, 0.01, 0.01], [1.0e11 + 0.006, 0.01, 0.01], [2.0e11, 0.01, 0.01]]
     r = np.full(m, 0.004)
     clump = np.arange(m)
     skin = 0.002
@@ -127,6 +127,7 @@ def test_spheres_flown_beyond_the_int32_cell_range_are_still_paired():
     assert status == 0
     assert a["grid"][5] == 0  # hashed
     assert np.abs(a["cell_xyz"]).max() <= 2 ** 30
+    assert a["cell_xyz"][m - 3].tolist() == a["cell_xyz"][m - 1].tolist()  # 10^11 m apart, one clamped cell
     got = [(i, int(a["pair_j"][p])) for i in range(m) for p in range(a["row_start"][i], a["row_start"][i + 1])]
     assert got == brute_pairs(x, r, clump, skin)
     assert (m - 3, m - 2) in got
