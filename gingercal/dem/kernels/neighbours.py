@@ -123,18 +123,18 @@ def _sort_row(keys, lo, hi):
 
 
 @njit(**NJIT, inline="always")
-def _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim):
+def _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim, ok):
     # candidate j of the sphere at xi (radius ri): written to pair_j[base + k] (while base + k < lim)
-    # and counted when closer than the two radii and the skin; returns the new count.  Without a
-    # branch on the outcome: the slot is written either way and kept only by the count's increment
-    # (the outcomes come in no order a branch predictor learns).
+    # and counted when ``ok`` and closer than the two radii and the skin; returns the new count.
+    # Without a branch on the outcome: the slot is written either way and kept only by the count's
+    # increment (the outcomes come in no order a branch predictor learns).
     dx = x[j, 0] - xi0
     dy = x[j, 1] - xi1
     dz = x[j, 2] - xi2
     cut = ri + r[j] + skin
     if base + k < lim:
         pair_j[base + k] = j
-    return k + (dx * dx + dy * dy + dz * dz < cut * cut)
+    return k + ((dx * dx + dy * dy + dz * dz < cut * cut) & ok)
 
 
 @njit(**NJIT, inline="always")
@@ -178,14 +178,7 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                 row = nx * (a1 + ny * a2)
                 for q in range(cell_start[row + lo0], cell_start[row + hi0 + 1]):
                     j = cell_list[q]
-                    dx = x[j, 0] - xi0
-                    dy = x[j, 1] - xi1
-                    dz = x[j, 2] - xi2
-                    cut = ri + r[j] + skin
-                    take = (dx * dx + dy * dy + dz * dz < cut * cut) & (j >= jlo)
-                    if base + k < lim:
-                        pair_j[base + k] = j
-                    k += take
+                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim, j >= jlo)
         return k
     # hashed grid: bucket by bucket, each scanned from its end down to jlo
     for d2 in range(-1, 2):
@@ -204,7 +197,7 @@ def _pair_row(i, x, r, clump, skin, nb, nx, ny, nz, cell_start, cell_list, cell_
                         break
                     if cell_xyz[j, 0] != a0 or cell_xyz[j, 1] != a1 or cell_xyz[j, 2] != a2:
                         continue
-                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
+                    k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim, True)
     return k
 
 
@@ -228,7 +221,7 @@ def _pair_row_clumps(i, x, r, clump, skin, cpos, cbr, clump_start, cc_start, cc_
         cut = ri + cbr[b] + skin
         if dx * dx + dy * dy + dz * dz < cut * cut:
             for j in range(clump_start[b], clump_start[b + 1]):
-                k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim)
+                k = _take(j, x, xi0, xi1, xi2, ri, r, skin, pair_j, base, k, lim, True)
     return k
 
 
