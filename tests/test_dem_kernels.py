@@ -364,6 +364,90 @@ def test_needs_rebuild_follows_relative_motion_and_wall_clearance():
     assert not needs_rebuild(small, np.tile([-1.0, -1, -1, 1, 1, 1], (n, 1)), far, 0.0, skin)
 
 
+def _local_case(rng, x, r, skin, d, near_disp=None, margin=math.inf, cclear=None, wdisp=0.0, near=False, scratch=None):
+    from gingercal.dem.kernels.integrate import local_rebuild_check
+
+    m = x.shape[0]
+    cbox = np.concatenate([d, d], 1)
+    cdisp = np.sum(d * d, 1)
+    return local_rebuild_check(x + d, x, float(r.max()), skin, cdisp, np.full(m, 1.0) if cclear is None else cclear,
+                               wdisp, cbox, np.zeros((m, 3)) if near_disp is None else near_disp, margin, near,
+                               np.zeros(6 * m + 1, dtype=np.int32) if scratch is None else scratch)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_local_rebuild_rule_never_lets_an_unlisted_pair_touch(seed):
+    # integrate.local_rebuild_check on displacement fields that vary across the box: whenever it finds no rebuild
+    # due, no pair the build left out (farther than the skin, surface to surface) touches now, nor moved relative to
+    # the other by its gap at the build; and it spares rebuilds that the global bound would make
+    from gingercal.dem.kernels.integrate import needs_rebuild
+
+    rng = np.random.default_rng(seed)
+    m = 500
+    x = rng.uniform(0.0, 0.25, (m, 3))
+    r = rng.uniform(0.003, 0.006, m)
+    skin = 0.002
+    rsum = r[:, None] + r[None, :]
+    dist = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    unlisted = np.triu(dist >= rsum + skin, 1)
+    spared = fired = 0
+    for trial in range(120):
+        # a shear across the box (far spheres move apart by up to 7 mm, neighbours by far less), slabs moving on
+        # their own in half the trials, and a jitter of each sphere
+        u, v = rng.normal(size=(2, 3))
+        d = rng.uniform(0.0, 0.03) * (x @ u / np.linalg.norm(u))[:, None] * (v / np.linalg.norm(v))
+        if trial % 2:
+            d += rng.normal(0.0, rng.uniform(0.0, 0.0015), (6, 3))[(x[:, 1] // 0.05).astype(int) % 6]
+        d += rng.uniform(0.0, 0.0005) * rng.normal(size=(m, 3))
+        got = _local_case(rng, x, r, skin, d, scratch=np.zeros(6 * 1000, dtype=np.int32))  # 9^3 cubes of 28 mm
+        assert got in (0, 2)
+        diff = np.linalg.norm(d[:, None] - d[None], axis=-1)
+        if got == 0:
+            y = x + d
+            now = np.linalg.norm(y[:, None] - y[None], axis=-1)
+            assert not np.any(unlisted & (now < rsum)), trial
+            assert not np.any(unlisted & (diff > dist - rsum)), trial  # nor could, in any direction
+            global_fires = needs_rebuild(np.sum(d * d, 1), np.concatenate([d, d], 1), np.full(m, 1.0), 0.0, skin)
+            spared += global_fires
+        fired += got == 2
+    assert spared > 10 and fired > 10, (spared, fired)
+
+
+def test_the_local_rebuild_rule_checks_walls_scratch_and_the_near_list_as_the_global_one():
+    from gingercal.dem.kernels.integrate import needs_rebuild_near
+
+    rng = np.random.default_rng(7)
+    m = 200
+    x = rng.uniform(0.0, 0.1, (m, 3))
+    r = np.full(m, 0.004)
+    skin = 0.002
+    d = np.tile([0.003, 0.0, 0.0], (m, 1))  # all moved 3 mm as one: no pair came closer
+    assert _local_case(rng, x, r, skin, d) == 0
+    assert _local_case(rng, x, r, skin, d, cclear=np.full(m, 0.0025)) == 2  # ... but a wall came within reach
+    assert _local_case(rng, x, r, skin, d, wdisp=0.999) == 2  # ... or a wall moved
+    assert _local_case(rng, x, r, skin, d, scratch=np.zeros(5, dtype=np.int32)) == 2  # the cubes do not fit
+    lag = d.copy()
+    lag[0] = 0.0  # one sphere left 3 mm behind: its cube and the neighbours span more than the skin
+    assert _local_case(rng, x, r, skin, lag) == 2
+    # two clusters three cubes (of 2 (2 r + skin) = 20 mm) apart closing on each other as wholes: the global bound,
+    # 2 × 5 mm, below the gap of spheres of cubes apart (20 - 2 r = 12 mm): no rebuild; 2 × 7 mm above it: a rebuild
+    two = np.concatenate([rng.uniform(0.0, 0.04, (100, 3)), rng.uniform(0.0, 0.04, (100, 3)) + [0.1, 0.0, 0.0]])
+    for step, want in ((0.005, 0), (0.007, 2)):
+        dd = np.zeros((200, 3))
+        dd[:100, 0] = step
+        dd[100:, 0] = -step
+        assert _local_case(rng, two, np.full(200, 0.004), skin, dd) == want
+    nan = d.copy()
+    nan[3, 1] = math.nan
+    assert _local_case(rng, x, r, skin, nan) == 2
+    # the near list's decision, as needs_rebuild_near makes it when its pair bound does not fire
+    for trial in range(40):
+        nd = d + rng.normal(0.0, rng.uniform(0.0, 0.0005), (m, 3))
+        margin = rng.uniform(0.0002, 0.001)
+        want = needs_rebuild_near(np.sum(d * d, 1), np.concatenate([d, d], 1), np.full(m, 1.0), 0.0, 1e9, nd, margin)
+        assert _local_case(rng, x, r, skin, d, near_disp=nd, margin=margin, near=True) == want
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_near_list_is_the_listed_pairs_within_the_margin(seed):
     # neighbours.near_count/near_fill (the pairs the spheres' pair kernel computes) against NumPy on a rebuilt list

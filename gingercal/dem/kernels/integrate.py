@@ -477,6 +477,123 @@ def needs_rebuild_keys(keys, skin, margin):
                           keys[0, 14], skin, margin)
 
 
+#: Units of the local rule's displacement boxes (local_rebuild_check): the skin / 2^LOCAL_BITS, rounded outward
+LOCAL_BITS = 20
+#: The largest displacement the boxes hold, in those units (a sphere moved farther: the rule gives up, a rebuild)
+_LOCAL_LIMIT = float(1 << 30)
+_EMPTY_LO = 2147483647
+_EMPTY_HI = -2147483648
+#: The 13 forward neighbours of a cell (each pair of cells once), and the cell itself
+_FORWARD = ((0, 0, 0), (1, 0, 0), (-1, 1, 0), (0, 1, 0), (1, 1, 0), (-1, -1, 1), (0, -1, 1), (1, -1, 1), (-1, 0, 1),
+            (0, 0, 1), (1, 0, 1), (-1, 1, 1), (0, 1, 1), (1, 1, 1))
+
+
+@njit(**NJIT)
+def local_rebuild_check(sx, sx_build, rmax, skin, cdisp, cclear, wdisp, cbox, near_disp, margin, near, scratch):
+    """The rebuild decision region by region, for a step whose global pair bound fired: 2 (rebuild), else the near
+    list's decision (:func:`needs_rebuild_near`'s 1 or 0; 0 when ``near`` is False).
+
+    The global bound (:func:`needs_rebuild`) takes the approach of any two spheres to be at most twice the largest
+    displacement, or the diagonal of the box of all displacement vectors: while the spheres pouring out of S2's
+    cylinder move fast, it reaches the skin in a few steps although most spheres move with their neighbours. Here the
+    build positions ``sx_build`` are cut into cubes of edge H = 2 (2 ``rmax`` + skin), and each cube gets the box of its
+    spheres' displacements ``sx - sx_build``. Two spheres not listed at the build were at least the skin apart,
+    surface to surface; they can touch only if their displacements differ by more than the skin. For spheres of the
+    same or neighbouring cubes (26 neighbours) that difference is at most the diagonal of the union of the two cubes'
+    boxes; spheres of cubes farther apart were more than H apart, centre to centre (a gap above H - 2 rmax = 2 rmax +
+    2 skin) and are left to the global bound, against that gap. So a rebuild is due when a pair of neighbouring cubes
+    spans more than the skin, or when the global bound exceeds H - 2 rmax, or when a sphere and a wall may have met
+    (the wall part of :func:`needs_rebuild`, checked first, as there). The boxes are integers in units of the skin /
+    2^LOCAL_BITS, rounded outward, in ``scratch`` (int32, 6 a cube: the spheres' ``cell_start``, which is free
+    between rebuilds); a rebuild is due too when the cubes do not fit it or a sphere moved more than 2^30 units.
+    Replayed on a whole S2 run at N = 8000, 885 rebuilds instead of 1394 (benchmarks/rebuild_rules.py, rule
+    ``cells:2:1``). Serial: the vectorised pass of :func:`needs_rebuild_near` over the clumps (the walls' part, the
+    global bound, the near list's), one pass over the spheres into their cubes' boxes and one over the cubes.
+    """
+    n = cdisp.shape[0]
+    m = sx.shape[0]
+    if n == 0 or m == 0:
+        return 0
+    k = _near_scan_keys(0, n, cdisp, cbox.reshape(-1), cclear, wdisp, near_disp.reshape(-1))
+    if k[0]:
+        return 2
+    big = 2.0 * (2.0 * rmax + skin)
+    e0 = from_key(k[5]) - from_key(k[2])
+    e1 = from_key(k[6]) - from_key(k[3])
+    e2 = from_key(k[7]) - from_key(k[4])
+    far = (big - 2.0 * rmax) * (1.0 - 1e-9)
+    if min(4.0 * from_key(k[1]), e0 * e0 + e1 * e1 + e2 * e2) > far * far:
+        return 2
+    lo0 = hi0 = sx_build[0, 0]
+    lo1 = hi1 = sx_build[0, 1]
+    lo2 = hi2 = sx_build[0, 2]
+    for s in range(1, m):
+        lo0 = min(lo0, sx_build[s, 0])
+        lo1 = min(lo1, sx_build[s, 1])
+        lo2 = min(lo2, sx_build[s, 2])
+        hi0 = max(hi0, sx_build[s, 0])
+        hi1 = max(hi1, sx_build[s, 1])
+        hi2 = max(hi2, sx_build[s, 2])
+    f0 = math.floor((hi0 - lo0) / big) + 1.0
+    f1 = math.floor((hi1 - lo1) / big) + 1.0
+    f2 = math.floor((hi2 - lo2) / big) + 1.0
+    if not (6.0 * f0 * f1 * f2 <= scratch.shape[0]):
+        return 2
+    nx = int(f0)
+    ny = int(f1)
+    nz = int(f2)
+    for c in range(nx * ny * nz):
+        scratch[6 * c] = scratch[6 * c + 1] = scratch[6 * c + 2] = _EMPTY_LO
+        scratch[6 * c + 3] = scratch[6 * c + 4] = scratch[6 * c + 5] = _EMPTY_HI
+    inv = float(1 << LOCAL_BITS) / skin
+    ib = 1.0 / big
+    for s in range(m):
+        i0 = min(nx - 1, int((sx_build[s, 0] - lo0) * ib))
+        i1 = min(ny - 1, int((sx_build[s, 1] - lo1) * ib))
+        i2 = min(nz - 1, int((sx_build[s, 2] - lo2) * ib))
+        c6 = 6 * (i0 + nx * (i1 + ny * i2))
+        for a in range(3):
+            u = (sx[s, a] - sx_build[s, a]) * inv
+            if not (abs(u) < _LOCAL_LIMIT):  # (NaN too)
+                return 2
+            # int() truncates toward zero, so int(u) - 2 <= floor(u) - 1 and int(u) + 2 >= ceil(u) + 1: the box
+            # rounded outward by a unit at least (against the round-off of u)
+            t = int(u)
+            scratch[c6 + a] = min(scratch[c6 + a], t - 2)  # (no branch: whether a sphere widens its box is random)
+            scratch[c6 + 3 + a] = max(scratch[c6 + 3 + a], t + 2)
+    lim = float(1 << LOCAL_BITS) * float(1 << LOCAL_BITS)
+    for a2 in range(nz):
+        for a1 in range(ny):
+            for a0 in range(nx):
+                a6 = 6 * (a0 + nx * (a1 + ny * a2))
+                if scratch[a6] > scratch[a6 + 3]:
+                    continue  # no sphere
+                # an empty neighbour (lo the largest int32, hi the least) adds nothing to the cube's own box
+                wmax = 0.0
+                for t in range(len(_FORWARD)):
+                    b0 = a0 + _FORWARD[t][0]
+                    b1 = a1 + _FORWARD[t][1]
+                    b2 = a2 + _FORWARD[t][2]
+                    if b0 < 0 or b0 >= nx or b1 < 0 or b1 >= ny or b2 >= nz:
+                        continue
+                    b6 = 6 * (b0 + nx * (b1 + ny * b2))
+                    w = 0.0
+                    for a in range(3):
+                        e = float(max(scratch[a6 + 3 + a], scratch[b6 + 3 + a]) - min(scratch[a6 + a], scratch[b6 + a]))
+                        w += e * e
+                    wmax = max(wmax, w)
+                if wmax > lim:
+                    return 2
+    if not near:
+        return 0
+    # the near list's decision, as _near_decision's
+    n0 = from_key(k[12]) - from_key(k[9])
+    n1 = from_key(k[13]) - from_key(k[10])
+    n2 = from_key(k[14]) - from_key(k[11])
+    lim = 0.99 * margin
+    return 1 if min(4.0 * from_key(k[8]), n0 * n0 + n1 * n1 + n2 * n2) > lim * lim else 0
+
+
 @njit(**NJIT)
 def move_wall_bodies(body_rot, body_pivot, body_vel, body_omega, dt):
     """Advance each wall body: translate its pivot by v dt, rotate by Ω dt about the pivot (Rodrigues)."""
