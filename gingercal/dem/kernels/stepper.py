@@ -29,7 +29,6 @@ from gingercal.dem.kernels.integrate import (
     kick_drift_left,
     kick_drift_place,
     kick_drift_place_spheres,
-    local_rebuild_check,
     move_wall_bodies,
     needs_rebuild,
     needs_rebuild_keys,
@@ -372,14 +371,8 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             check = needs_rebuild_keys(near_keys, skin, margin) if drifted else -1
             if check < 0:
                 check = needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin)
-            if check == 2:  # the global bound fired: region by region, it may not have (or a wall)
-                check = local_rebuild_check(sx, sx_build, rmax, skin, cdisp, cclear, wdisp, cbox, near_disp, margin,
-                                            True, cell_start)
         else:
             check = 2 if needs_rebuild(cdisp, cbox, cclear, wdisp, skin) else 0
-            if check == 2:
-                check = local_rebuild_check(sx, sx_build, rmax, skin, cdisp, cclear, wdisp, cbox, near_disp, margin,
-                                            False, cell_start)
         if check == 2:
             if near >= 0:
                 near_scatter(near, near_op, old_ht, ht)  # the rebuild carries the histories over, and uses old_*
