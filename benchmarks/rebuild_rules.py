@@ -20,7 +20,7 @@ Rules (r the radius of S2's spheres, h = 2 r + skin the engine's cell):
   exceeds the gap K F h - 2 r that spheres of cells farther apart had at the build;
 - ``cellunion:F:K``: the same with the union of each cell's whole (2K + 1)^3 neighbourhood (a cheaper, coarser test);
 - ``blocks:B``: boxes of B consecutive spheres in the engine's (spatial) order, with the pairs of blocks whose build
-  boxes came within 2 r + 2 skin + skin of each other, and the global bound against 2 skin for the rest.
+  boxes came within 2 r + 3 skin of each other, and the global bound against 2 skin for the rest.
 
 Run:  .venv/bin/python benchmarks/rebuild_rules.py [--n 8000] [--rules global cells:2:1 cells:1:2 blocks:64]
       [--times] [--json PATH]     (N = 8000 with those four rules: ~15 min here)
@@ -225,6 +225,7 @@ def main(argv=None) -> int:
     print("whole run: " + ", ".join(f"{k} {v}" for k, v in tot.items()))
     out["total"] = tot
     if args.json:
+        out["provenance"] = peers.provenance_record("benchmarks/rebuild_rules.py", args)
         args.json.write_text(json.dumps(out, indent=1))
     return 0
 
