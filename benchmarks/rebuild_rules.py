@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import sys
 import tempfile
 import time
@@ -184,43 +183,38 @@ def main(argv=None) -> int:
         sim.run(1)
         skin = sim.skin
         rules = [Rule(s, sim.a["sx"], P.R, skin) for s in args.rules]
-        t_settle = min(max(1.0, 2.5 * math.sqrt(2 * meta["column_height_m"] / P.G_ACC)), 4.0)
-        n_total = int(math.ceil(4.0 / sim.dt))
-        n1 = int(math.ceil(t_settle / sim.dt))
-        print(f"S2 N={args.n} seed {args.seed}: skin {skin * 1e3:g} mm, {n_total} steps; rules {' '.join(args.rules)}")
-
-        def phase(name: str, steps: int) -> None:
-            e0 = sim.rebuilds
-            pair = 0
-            r0 = [(q.rebuilds, q.checks) for q in rules]
-            for _ in range(steps):
-                xb = sim.a["sx_build"].copy()
-                before = sim.rebuilds
-                sim.run(1)
-                x = sim.a["sx"]
-                if sim.rebuilds > before and _bound2(x - xb) > skin * skin:
-                    pair += 1
+        print(f"S2 N={args.n} seed {args.seed}: skin {skin * 1e3:g} mm; rules {' '.join(args.rules)}")
+        rows: dict[str, dict] = {}
+        moved = False
+        xb = sim.a["sx_build"].copy()
+        before = sim.rebuilds
+        # the schedule one step a call; its phase from the walls' motion (the cylinder moves during the lift only)
+        for _ in peers.s2_schedule(sim, meta, chunk=1):
+            moving = bool(np.any(sim.a["body_vel"] != 0.0))
+            moved |= moving
+            name = "lift" if moving else ("after" if moved else "settle")
+            row = rows.setdefault(name, {"phase": name, "steps": 0, "engine_rebuilds": 0, "engine_pair_rule": 0,
+                                         "rules": {q.spec: {"rebuilds": 0, "local_checks": 0} for q in rules}})
+            x = sim.a["sx"]
+            row["steps"] += 1
+            if sim.rebuilds > before:
+                row["engine_rebuilds"] += sim.rebuilds - before
+                row["engine_pair_rule"] += _bound2(x - xb) > skin * skin
+            for q in rules:
+                r0, c0 = q.rebuilds, q.checks
                 if sim.step % SORT_INTERVAL == 0:
-                    for q in rules:  # the engine renumbered and rebuilt: so does every rule (not counted)
-                        q.build(x)
-                    continue
-                for q in rules:
+                    q.build(x)  # the engine renumbered and rebuilt: so does every rule (not counted)
+                else:
                     q.step(x)
-            row = {"phase": name, "steps": steps, "engine_rebuilds": sim.rebuilds - e0, "engine_pair_rule": pair,
-                   "rules": {q.spec: {"rebuilds": q.rebuilds - a, "local_checks": q.checks - b}
-                             for q, (a, b) in zip(rules, r0)}}
+                row["rules"][q.spec]["rebuilds"] += q.rebuilds - r0
+                row["rules"][q.spec]["local_checks"] += q.checks - c0
+            xb = sim.a["sx_build"].copy()
+            before = sim.rebuilds
+        for row in rows.values():
             out["phases"].append(row)
-            print(f"{name:7s} {steps:6d} steps: engine {row['engine_rebuilds']} rebuilds ({pair} by the pair bound); "
-                  + ", ".join(f"{k} {v['rebuilds']} ({v['local_checks']} checks)" for k, v in row["rules"].items()),
-                  flush=True)
-
-        phase("settle", n1 - 1)
-        zmax = float((sim.a["sx"][:, 2] + sim.a["sr"]).max())
-        sim.set_wall_motion(1, velocity=(0.0, 0.0, P.LIFT_V))
-        n2 = int(math.ceil((zmax + 0.01 + 0.03) / P.LIFT_V / sim.dt))
-        phase("lift", n2)
-        sim.set_wall_motion(1, velocity=(0.0, 0.0, 0.0))
-        phase("after", max(0, n_total - n1 - n2))
+            print(f"{row['phase']:7s} {row['steps']:6d} steps: engine {row['engine_rebuilds']} rebuilds "
+                  f"({row['engine_pair_rule']} by the pair bound); "
+                  + ", ".join(f"{k} {v['rebuilds']} ({v['local_checks']} checks)" for k, v in row["rules"].items()))
     tot = {q.spec: q.rebuilds for q in rules}
     print("whole run: " + ", ".join(f"{k} {v}" for k, v in tot.items()))
     out["total"] = tot
