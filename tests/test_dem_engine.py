@@ -861,6 +861,43 @@ def test_a_column_falling_as_one_is_not_rebuilt():
     assert sim.rebuilds > 1
 
 
+def _drifting_swarm(seed=3):
+    # a resting block of spheres and, 0.2 m from it, a swarm drifting at 0.5 m/s whose spheres jostle each other
+    rng = np.random.default_rng(seed)
+    g = np.arange(5) * 0.0102
+    lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    pos = np.concatenate([lattice, lattice + [0.2, 0.0, 0.0]])
+    vel = np.zeros_like(pos)
+    vel[lattice.shape[0]:] = [0.5, 0.0, 0.0] + rng.normal(0.0, 0.03, (lattice.shape[0], 3))
+    return spheres(pos, 0.005, SOFT.density, velocities=vel)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_the_local_rebuild_rule_spares_rebuilds_and_keeps_the_trajectory(parallel):
+    # The global bound (twice the largest displacement) rebuilds every ~skin / (2 v dt) steps while the swarm drifts;
+    # region by region (integrate.local_pair_spans) its cubes move together and far from the block, so the lists
+    # are rebuilt when the swarm has moved ~r + skin (the gap of spheres of cubes apart) or its spheres jostled a skin
+    # apart. Against a rebuild at every step: the same trajectory, bit for bit, contacts included.
+    state = _drifting_swarm()
+    s = EngineSettings(gravity=(0.0, 0.0, 0.0), parallel=parallel)
+    lazy = Simulation(state, table(), [], s)
+    eager = Simulation(state, table(), [], s)
+    steps = 1200
+    lazy.run(steps)
+    for _ in range(steps):
+        eager._info[6] = 1
+        eager.run(1)
+    drift = 0.5 * steps * lazy.dt
+    global_rule = drift / (lazy.skin / 2)  # rebuilds the global bound alone would make
+    assert drift > 4 * (0.005 + lazy.skin)
+    assert 1 < lazy.rebuilds < global_rule / 3, (lazy.rebuilds, global_rule)
+    # the measure is taken again only when the spheres may have moved its slack since (the speed bound)
+    assert 0 < lazy.local_checks < lazy.local_spared / 2, (lazy.local_checks, lazy.local_spared)
+    assert np.count_nonzero(lazy.a["esph"][:, 0]) > 20  # spheres of the swarm met (damping dissipated)
+    for k in ("cpos", "cquat", "cvel", "cL", "esph"):
+        assert np.array_equal(lazy.a[k], eager.a[k]), k
+
+
 def test_a_checkpoint_from_before_the_scratch_arrays_continues_bit_identically(tmp_path):
     # checkpoints written before tlist held the rebuild's arenas and before wscratch, csph and cwn existed
     state, walls = _sphere_pile(seed=2)

@@ -364,6 +364,139 @@ def test_needs_rebuild_follows_relative_motion_and_wall_clearance():
     assert not needs_rebuild(small, np.tile([-1.0, -1, -1, 1, 1, 1], (n, 1)), far, 0.0, skin)
 
 
+def _local_spans(x, r, skin, d, boxes=None):
+    # integrate.local_pair_spans on build positions x (binned as a rebuild bins them) displaced by d: the squared
+    # span in units of the skin, or -1
+    from gingercal.dem.kernels.integrate import LOCAL_BITS, local_pair_spans
+    from gingercal.dem.kernels.neighbours import bin_spheres, grid_setup
+
+    m = x.shape[0]
+    grid = np.zeros(7)
+    cap = 8000  # a dense grid (the rule's) for the boxes below: 18^3 cells of 14 mm
+    grid_setup(x, float(r.max()), skin, cap, grid)
+    assert grid[5] > 0
+    cell_of = np.zeros(m, dtype=np.int32)
+    cell_start = np.zeros(cap + 1, dtype=np.int32)
+    cell_list = np.zeros(m, dtype=np.int32)
+    cell_xyz = np.zeros((m, 3), dtype=np.int32)
+    bin_spheres(x, grid, cell_of, cell_start, cell_list, cell_xyz)
+    w = local_pair_spans(x + d, x, cell_xyz, grid, skin, cell_start if boxes is None else boxes,
+                         np.zeros(m, dtype=np.int32), math.inf)
+    return w if w < 0 else w / float(1 << LOCAL_BITS) ** 2
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_local_rebuild_rule_never_lets_an_unlisted_pair_touch(seed):
+    # integrate.local_pair_spans on displacement fields that vary across the box: whenever the neighbouring cubes
+    # span less than the skin and the global bound stays below the far gap (local_far), no pair the build left out
+    # (farther than the skin, surface to surface) touches now, nor moved relative to the other by its gap at the
+    # build; and the rule spares rebuilds that the global bound would make
+    from gingercal.dem.kernels.integrate import local_far, needs_rebuild
+
+    rng = np.random.default_rng(seed)
+    m = 500
+    x = rng.uniform(0.0, 0.25, (m, 3))
+    r = rng.uniform(0.003, 0.006, m)
+    skin = 0.002
+    rsum = r[:, None] + r[None, :]
+    dist = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    unlisted = np.triu(dist >= rsum + skin, 1)
+    far = local_far(float(r.max()), skin)
+    spared = fired = 0
+    for trial in range(120):
+        # a shear across the box (far spheres move apart by up to 7 mm, neighbours by far less), slabs moving on
+        # their own in half the trials, and a jitter of each sphere
+        u, v = rng.normal(size=(2, 3))
+        d = rng.uniform(0.0, 0.03) * (x @ u / np.linalg.norm(u))[:, None] * (v / np.linalg.norm(v))
+        if trial % 2:
+            d += rng.normal(0.0, rng.uniform(0.0, 0.0015), (6, 3))[(x[:, 1] // 0.05).astype(int) % 6]
+        d += rng.uniform(0.0, 0.0005) * rng.normal(size=(m, 3))
+        span = _local_spans(x, r, skin, d)
+        assert span >= 0.0
+        diff = np.linalg.norm(d[:, None] - d[None], axis=-1)
+        g = min(2.0 * np.linalg.norm(d, axis=1).max(), np.linalg.norm(d.max(0) - d.min(0)))
+        if span <= 1.0 and g <= far:
+            y = x + d
+            now = np.linalg.norm(y[:, None] - y[None], axis=-1)
+            assert not np.any(unlisted & (now < rsum)), trial
+            assert not np.any(unlisted & (diff > dist - rsum)), trial  # nor could, in any direction
+            global_fires = needs_rebuild(np.sum(d * d, 1), np.concatenate([d, d], 1), np.full(m, 1.0), 0.0, skin)
+            spared += global_fires
+        else:
+            fired += 1
+    assert spared > 10 and fired > 10, (spared, fired)
+
+
+def test_the_local_rebuild_rule_measures_cubes_and_gives_up_where_it_cannot_tell():
+    rng = np.random.default_rng(7)
+    m = 200
+    x = rng.uniform(0.0, 0.1, (m, 3))
+    r = np.full(m, 0.004)
+    skin = 0.002
+    d = np.tile([0.003, 0.0, 0.0], (m, 1))  # all moved 3 mm as one: no pair came closer
+    assert 0.0 <= _local_spans(x, r, skin, d) < 1e-4  # (the boxes' outward rounding)
+    assert _local_spans(x, r, skin, d, boxes=np.zeros(5, dtype=np.int32)) == -1.0  # the cubes do not fit
+    lag = d.copy()
+    lag[0] = 0.0  # one sphere left 3 mm behind: its cube spans 1.5 skins
+    assert _local_spans(x, r, skin, lag) == pytest.approx(1.5 ** 2, rel=1e-5)
+    nan = d.copy()
+    nan[3, 1] = math.nan
+    assert _local_spans(x, r, skin, nan) == -1.0
+    huge = d.copy()
+    huge[5, 2] = 2.0 ** 31 * skin / 2.0 ** 20  # beyond the boxes' integers
+    assert _local_spans(x, r, skin, huge) == -1.0
+    # two clusters three cubes (of 2 (2 r + skin) = 20 mm) apart, each moving as a whole: the cubes span nothing;
+    # a sphere of one cluster moved 2.2 mm against its neighbours: it does
+    two = np.concatenate([rng.uniform(0.0, 0.04, (100, 3)), rng.uniform(0.0, 0.04, (100, 3)) + [0.1, 0.0, 0.0]])
+    dd = np.zeros((200, 3))
+    dd[:100, 0] = 0.005
+    dd[100:, 0] = -0.005
+    assert _local_spans(two, np.full(200, 0.004), skin, dd) < 1e-4
+    dd[150, 1] = 0.0022
+    assert _local_spans(two, np.full(200, 0.004), skin, dd) == pytest.approx(1.1 ** 2, rel=1e-5)
+
+
+def test_the_decisions_leave_the_pair_bound_to_the_local_rule_below_the_far_gap_only():
+    # needs_rebuild_near with ``far``: PAIR_LOCAL + the near list's answer when the pair bound exceeds the skin but not
+    # far, and nothing else asks for a rebuild; 2 above far and for a wall within reach; as without far else
+    from gingercal.dem.kernels.integrate import PAIR_LOCAL, needs_rebuild_near
+
+    rng = np.random.default_rng(11)
+    m = 50
+    skin = 0.002
+    far = 0.01
+    clear = np.full(m, 1.0)
+    for trial in range(60):
+        d = rng.normal(0.0, rng.uniform(0.0, 0.004), (m, 3))
+        nd = d + rng.normal(0.0, rng.uniform(0.0, 0.0005), (m, 3))
+        margin = rng.uniform(0.0002, 0.001)
+        cbox = np.concatenate([d, d], 1)
+        cdisp = np.sum(d * d, 1)
+        plain = needs_rebuild_near(cdisp, cbox, clear, 0.0, skin, nd, margin)
+        local = needs_rebuild_near(cdisp, cbox, clear, 0.0, skin, nd, margin, far)
+        g = min(2.0 * np.sqrt(cdisp.max()), np.linalg.norm(d.max(0) - d.min(0)))
+        if plain != 2:
+            assert local == plain
+        elif g <= far:
+            want_near = needs_rebuild_near(cdisp, cbox, clear, 0.0, 1e9, nd, margin)
+            assert local == PAIR_LOCAL + want_near
+        else:
+            assert local == 2
+        assert needs_rebuild_near(cdisp, cbox, np.full(m, 0.0), 0.0, skin, nd, margin, far) == 2  # a wall
+    d = np.full((m, 3), math.nan)  # NaN: as without far (the run's NaN check stops it)
+    args = (np.sum(d * d, 1), np.concatenate([d, d], 1), clear, 0.0, skin, d, 1e-3)
+    assert needs_rebuild_near(*args, far) == needs_rebuild_near(*args)
+
+
+def test_max_speeds_is_the_largest_of_each_component():
+    from gingercal.dem.kernels.integrate import max_speeds
+
+    v = np.random.default_rng(2).normal(size=(1001, 3))
+    assert max_speeds(v.reshape(-1)) == tuple(np.abs(v).max(0))
+    v[17, 1] = math.nan
+    assert math.isnan(max_speeds(v.reshape(-1))[1])
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_near_list_is_the_listed_pairs_within_the_margin(seed):
     # neighbours.near_count/near_fill (the pairs the spheres' pair kernel computes) against NumPy on a rebuilt list

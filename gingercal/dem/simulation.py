@@ -198,7 +198,7 @@ class Simulation:
             self.time0 = float(_restore["time0"])
             self.skin = float(_restore["skin"])
             self.rebuilds = int(_restore["rebuilds"])
-            self._info = np.zeros(10, dtype=np.int64)  # a checkpoint from before the near list's count holds 8
+            self._info = np.zeros(12, dtype=np.int64)  # a checkpoint from before the near list's count holds 8
             info = np.array(_restore["info"], dtype=np.int64)
             self._info[: info.shape[0]] = info
             self.near_lists = int(self._info[8])
@@ -221,7 +221,7 @@ class Simulation:
         self.a = self._allocate(state, w)
         self.a["order"] = order
         self._inv = self._input_index(order)
-        self._info = np.zeros(10, dtype=np.int64)
+        self._info = np.zeros(12, dtype=np.int64)
         self._info[6] = 1
         self._call(0)
 
@@ -385,6 +385,16 @@ class Simulation:
         """Steps whose half kick, drift and placement the spheres' completion of the step before did (stepper.run_steps:
         with walls that do not move)."""
         return int(self._info[9])
+
+    @property
+    def local_checks(self) -> int:
+        """Measures of the local rebuild rule taken (integrate.local_pair_spans; the spheres' path only)."""
+        return int(self._info[10])
+
+    @property
+    def local_spared(self) -> int:
+        """Steps at which the global pair bound asked for a rebuild and the local rule found none due."""
+        return int(self._info[11])
 
     @staticmethod
     def _trigger_arrays(n: int, m: int, skin: float) -> dict[str, np.ndarray]:

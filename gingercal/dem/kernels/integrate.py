@@ -409,34 +409,48 @@ def _near_scan_keys(lo, hi, cdisp, box, cclear, wdisp, near_disp):
     return wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2
 
 
+#: needs_rebuild_near's and needs_rebuild_keys' answer, plus the near list's 0 or 1, when the pair bound fired but
+#: stays below ``far`` and no wall is within reach: the spheres' rebuild is left to the local rule (local_pair_spans)
+PAIR_LOCAL = 4
+
+
 @njit(**NJIT, inline="always")
-def _near_decision(wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2, skin, margin):
+def _near_decision(wall, best, lo0, lo1, lo2, hi0, hi1, hi2, nbest, nlo0, nlo1, nlo2, nhi0, nhi1, nhi2, skin, margin,
+                   far):
     # needs_rebuild_near's decision from the keys of all the spheres
     if wall:
         return 2
     e0 = from_key(hi0) - from_key(lo0)
     e1 = from_key(hi1) - from_key(lo1)
     e2 = from_key(hi2) - from_key(lo2)
-    if min(4.0 * from_key(best), e0 * e0 + e1 * e1 + e2 * e2) > skin * skin:
-        return 2
+    g = min(4.0 * from_key(best), e0 * e0 + e1 * e1 + e2 * e2)
+    local = 0
+    if g > skin * skin:
+        # (far > skin: the local rule is on; not g <= far^2: NaN rebuilds too)
+        if not (far > skin) or not (g <= far * far):
+            return 2
+        local = PAIR_LOCAL
     n0 = from_key(nhi0) - from_key(nlo0)
     n1 = from_key(nhi1) - from_key(nlo1)
     n2 = from_key(nhi2) - from_key(nlo2)
     lim = 0.99 * margin
-    return 1 if min(4.0 * from_key(nbest), n0 * n0 + n1 * n1 + n2 * n2) > lim * lim else 0
+    return local + (1 if min(4.0 * from_key(nbest), n0 * n0 + n1 * n1 + n2 * n2) > lim * lim else 0)
 
 
 @njit(**NJIT)
-def needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin):
+def needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin, far=0.0):
     """:func:`needs_rebuild` (2: the same decision) or else whether two spheres may have approached by 0.99
     ``margin`` or more since the near list was made (1; 0: neither), for a system of single spheres at their
     clumps' centres, whose ``cbox`` rows are their displacement vectors since the last build twice: their
     displacement since the near list is ``cbox[c, :3] - near_disp[c]`` (``near_disp`` written by stepper.near_list;
     the same bound of the approach, 1 % kept against round-off).  One vectorised pass for both (~0.4 of the serial loop's time).
+
+    ``far`` > ``skin`` (the local rule, :func:`local_pair_spans`): when the pair bound exceeds the skin but not
+    ``far`` and no wall is within reach, PAIR_LOCAL plus the near list's 1 or 0 instead of 2.
     """
     k = _near_scan_keys(0, cdisp.shape[0], cdisp, cbox.reshape(-1), cclear, wdisp, near_disp.reshape(-1))
     return _near_decision(k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13], k[14],
-                          skin, margin)
+                          skin, margin, far)
 
 
 @njit(**NJIT, inline="always")
@@ -462,10 +476,11 @@ def _reduce_key(c, a, b):
 
 
 @njit(**NJIT)
-def needs_rebuild_keys(keys, skin, margin):
-    """:func:`needs_rebuild_near`'s decision from the rows of :func:`near_keys_block` of blocks that together cover
-    every sphere once (the same decision: the keys reduce exactly in any grouping); the rows are reduced into row 0.
-    -1 when a block has clumps left to the general integrator (its keys are not there: call needs_rebuild_near)."""
+def needs_rebuild_keys(keys, skin, margin, far=0.0):
+    """:func:`needs_rebuild_near`'s decision (``far`` as there) from the rows of :func:`near_keys_block` of blocks that
+    together cover every sphere once (the same decision: the keys reduce exactly in any grouping); the rows are
+    reduced into row 0. -1 when a block has clumps left to the general integrator (its keys are not there: call
+    needs_rebuild_near)."""
     for b in range(keys.shape[0]):
         if keys[b, NEAR_LEFT] > 0:
             return -1
@@ -474,7 +489,141 @@ def needs_rebuild_keys(keys, skin, margin):
             keys[0, c] = _reduce_key(c, keys[0, c], keys[b, c])
     return _near_decision(keys[0, 0], keys[0, 1], keys[0, 2], keys[0, 3], keys[0, 4], keys[0, 5], keys[0, 6],
                           keys[0, 7], keys[0, 8], keys[0, 9], keys[0, 10], keys[0, 11], keys[0, 12], keys[0, 13],
-                          keys[0, 14], skin, margin)
+                          keys[0, 14], skin, margin, far)
+
+
+#: Units of the local rule's displacement boxes (local_pair_spans): the skin / 2^LOCAL_BITS, rounded outward
+LOCAL_BITS = 20
+#: The largest displacement the boxes hold, in those units (a sphere moved farther: the rule gives up, a rebuild)
+_LOCAL_LIMIT = float(1 << 30)
+_EMPTY_LO = 2147483647
+_EMPTY_HI = -2147483648
+
+
+@njit(**NJIT)
+def local_far(rmax, skin):
+    """The gap, surface to surface, that two spheres of cubes that are not neighbours (local_pair_spans) had at the
+    build at least: cubes of two cells, 2 (2 ``rmax`` + ``skin``), less the two radii, less 1e-9 of itself against
+    the round-off of the cells' coordinates."""
+    return (2.0 * rmax + 2.0 * skin) * (1.0 - 1e-9)
+
+
+@njit(**NJIT)
+def local_pair_spans(sx, sx_build, cell_xyz, grid, skin, boxes, occupied, lim2):
+    """The local rebuild rule's measure: the largest squared diagonal of the union of the displacement boxes of two
+    neighbouring cubes (or of one cube alone), in units of (``skin`` / 2^LOCAL_BITS)^2; it stops as soon as it
+    exceeds ``lim2`` (a rebuild is due) and is -1.0 when the rule cannot tell (no dense grid, the cubes do not fit
+    ``boxes``, a displacement of 2^30 units or more, NaN): a rebuild.
+
+    The global bound (:func:`needs_rebuild`) takes the approach of any two spheres to be at most twice the largest
+    displacement since the build, or the diagonal of the box of all the displacement vectors: while the spheres
+    pouring out of S2's cylinder move fast it reaches the skin in a few steps, although most spheres move with their
+    neighbours. Here the spheres go into cubes of 2 x 2 x 2 cells of the rebuild's dense grid (``grid``, their cell
+    coordinates ``cell_xyz`` as neighbours.bin_spheres wrote them at the build: edge H = 2 (2 r_max + skin)), each
+    cube gets the box of its spheres' displacements ``sx - sx_build``, and two spheres the build did not list (at
+    least the skin apart, surface to surface) can touch only if their displacements differ by more than the skin:
+    for spheres of the same or of neighbouring cubes at most the diagonal of the union of the cubes' boxes. Spheres of
+    cubes that are not neighbours were at least :func:`local_far` apart, and are left to the global bound against
+    that gap (needs_rebuild_near's ``far``); the walls too.
+
+    The boxes are integers in units of skin / 2^LOCAL_BITS, rounded outward by two units or more, in ``boxes``
+    (int32, 6 a cube: the dense grid's ``cell_start``, free between rebuilds); ``occupied`` (int32, a slot a sphere:
+    ``counts``, free too) lists the cubes that hold spheres. Serial: one pass over the spheres, one over the occupied
+    cubes and their 13 forward neighbours.
+    """
+    m = sx.shape[0]
+    cx = int(grid[5])
+    cy = int(grid[6])
+    if cx <= 0 or cy <= 0 or m == 0:
+        return -1.0
+    cz = int(grid[4]) // (cx * cy)
+    nx = (cx + 1) >> 1
+    ny = (cy + 1) >> 1
+    nz = (cz + 1) >> 1
+    if not (6 * nx * ny * nz <= boxes.shape[0]) or occupied.shape[0] < m:
+        return -1.0
+    for c in range(nx * ny * nz):
+        c6 = 6 * c
+        boxes[c6] = boxes[c6 + 1] = boxes[c6 + 2] = _EMPTY_LO
+        boxes[c6 + 3] = boxes[c6 + 4] = boxes[c6 + 5] = _EMPTY_HI
+    inv = float(1 << LOCAL_BITS) / skin
+    nocc = 0
+    bad = False
+    for s in range(m):
+        c = (cell_xyz[s, 0] >> 1) + nx * ((cell_xyz[s, 1] >> 1) + ny * (cell_xyz[s, 2] >> 1))
+        c6 = 6 * c
+        if boxes[c6] == _EMPTY_LO:
+            occupied[nocc] = c
+            nocc += 1
+        u0 = (sx[s, 0] - sx_build[s, 0]) * inv
+        u1 = (sx[s, 1] - sx_build[s, 1]) * inv
+        u2 = (sx[s, 2] - sx_build[s, 2]) * inv
+        bad |= not (abs(u0) < _LOCAL_LIMIT and abs(u1) < _LOCAL_LIMIT and abs(u2) < _LOCAL_LIMIT)
+        # int() truncates toward zero, so int(u) - 2 <= floor(u) - 1 and int(u) + 2 >= ceil(u) + 1: the box rounded
+        # outward by a unit at least (against the round-off of u); a sphere's first box is never empty's lo
+        t0 = int(u0) if not bad else 0
+        t1 = int(u1) if not bad else 0
+        t2 = int(u2) if not bad else 0
+        boxes[c6] = min(boxes[c6], t0 - 2)
+        boxes[c6 + 1] = min(boxes[c6 + 1], t1 - 2)
+        boxes[c6 + 2] = min(boxes[c6 + 2], t2 - 2)
+        boxes[c6 + 3] = max(boxes[c6 + 3], t0 + 2)
+        boxes[c6 + 4] = max(boxes[c6 + 4], t1 + 2)
+        boxes[c6 + 5] = max(boxes[c6 + 5], t2 + 2)
+    if bad:
+        return -1.0
+    widest = 0.0
+    for q in range(nocc):
+        c = occupied[q]
+        a0 = c % nx
+        a1 = (c // nx) % ny
+        a2 = c // (nx * ny)
+        a6 = 6 * c
+        l0 = boxes[a6]
+        l1 = boxes[a6 + 1]
+        l2 = boxes[a6 + 2]
+        h0 = boxes[a6 + 3]
+        h1 = boxes[a6 + 4]
+        h2 = boxes[a6 + 5]
+        e0 = float(h0 - l0)
+        e1 = float(h1 - l1)
+        e2 = float(h2 - l2)
+        w = e0 * e0 + e1 * e1 + e2 * e2
+        # the 13 forward neighbours (1, 0, 0), (-1, 1, 0), (0, 1, 0), (1, 1, 0) and (d0, d1, 1) for d0, d1 in -1, 0, 1:
+        # each pair of neighbouring cubes once
+        for t in range(13):
+            b0 = a0 + (1, -1, 0, 1, -1, 0, 1, -1, 0, 1, -1, 0, 1)[t]
+            b1 = a1 + (0, 1, 1, 1, -1, -1, -1, 0, 0, 0, 1, 1, 1)[t]
+            b2 = a2 + (0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1)[t]
+            if b0 < 0 or b0 >= nx or b1 < 0 or b1 >= ny or b2 >= nz:
+                continue
+            b6 = 6 * (b0 + nx * (b1 + ny * b2))
+            # an empty neighbour (lo the largest int32, hi the least) leaves the cube's own box
+            e0 = float(max(h0, boxes[b6 + 3]) - min(l0, boxes[b6]))
+            e1 = float(max(h1, boxes[b6 + 4]) - min(l1, boxes[b6 + 1]))
+            e2 = float(max(h2, boxes[b6 + 5]) - min(l2, boxes[b6 + 2]))
+            w = max(w, e0 * e0 + e1 * e1 + e2 * e2)
+        widest = max(widest, w)
+        if widest > lim2:
+            return widest
+    return widest
+
+
+@noalias
+@njit(**NJIT)
+def max_speeds(v):
+    """The largest |v_x|, |v_y| and |v_z| over the rows of ``v`` (a flat view of (n, 3) velocities), NaN if one is
+    NaN: reduced as order keys (exact; the loop vectoriser widens integer maxima)."""
+    k0 = k1 = k2 = order_key(0.0)
+    for c in range(uint64(v.shape[0] // 3)):
+        c3 = c * U3
+        a = order_key(abs(v[c3]))
+        k0 = a if a > k0 else k0
+        a = order_key(abs(v[c3 + U1]))
+        k1 = a if a > k1 else k1
+        a = order_key(abs(v[c3 + U2]))
+        k2 = a if a > k2 else k2
+    return from_key(k0), from_key(k1), from_key(k2)
 
 
 @njit(**NJIT)

@@ -4,7 +4,9 @@ Status codes written to ``info[1]``: 0 done, 1 a rebuild needs more pair / wall-
 (``info[3]``, ``info[4]``, ``info[7]`` give the sizes; nothing was modified, the caller grows the arrays and
 resumes the same step with ``info[5] = 1``), 2 a NaN appeared, 3 a clump exceeded ``max_speed``.
 ``info[0]`` counts the steps completed, ``info[2]`` the rebuilds, ``info[8]`` the near lists made
-(neighbours.near_fill), ``info[9]`` the steps whose kick, drift and placement the step before did (run_steps).
+(neighbours.near_fill), ``info[9]`` the steps whose kick, drift and placement the step before did (run_steps),
+``info[10]`` the local rule's measures (integrate.local_pair_spans) and ``info[11]`` the steps at which the global
+pair bound asked for a rebuild and the local rule found none due.
 """
 
 from __future__ import annotations
@@ -24,11 +26,16 @@ from gingercal.dem.kernels.forces import (
     uniform_spheres,
 )
 from gingercal.dem.kernels.integrate import (
+    LOCAL_BITS,
     NEAR_LEFT,
+    PAIR_LOCAL,
     all_plain_spheres,
     kick_drift_left,
     kick_drift_place,
     kick_drift_place_spheres,
+    local_far,
+    local_pair_spans,
+    max_speeds,
     move_wall_bodies,
     needs_rebuild,
     needs_rebuild_keys,
@@ -76,6 +83,10 @@ NEAR_MAX = 0.5
 
 # True in the serial clone of rebuild (a compile-time constant to Numba): one scan pass instead of two
 _ONE_PASS = False
+
+#: The local rule's bound on the squared span of two neighbouring cubes' boxes (integrate.local_pair_spans), in its
+#: units: the skin less four units (the boxes are rounded outward already)
+_LOCAL_LIM2 = (float(1 << LOCAL_BITS) - 4.0) ** 2
 
 
 @njit(**NJIT, inline="always")
@@ -250,6 +261,18 @@ def whole_list(n, row_start, pair_j, pair_i, near_op, near_ht, ht, pair_f, pair_
 
 
 @njit(**NJIT, inline="always")
+def _grid_reach(grid):
+    # the largest |coordinate| of the dense grid's box (grid: neighbours.grid_setup)
+    nx = max(1.0, grid[5])
+    ny = max(1.0, grid[6])
+    n = (nx, ny, max(1.0, grid[4] / (nx * ny)))
+    r = 0.0
+    for k in range(3):
+        r = max(r, abs(grid[k]), abs(grid[k] + n[k] * grid[3]))
+    return r
+
+
+@njit(**NJIT, inline="always")
 def _any_positive_column(table, c):
     for a in range(table.shape[0]):
         if table[a, c] > 0:
@@ -353,6 +376,15 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
     margin = near_state[0]
     adapt = margin < math.inf and near_state[1] > 0.0
     old_ht_f = old_ht.reshape(-1)  # the near list's histories, flat
+    # The local rebuild rule (integrate.local_pair_spans) for the spheres' path, when the rebuild bins the spheres
+    # (not the clumps' broad phase): the build's cell coordinates are then in cell_xyz. ``far``: the gap of spheres of
+    # cubes apart, against which the global pair bound still rebuilds (0: the rule off). ``lspan``: the span (m) the
+    # last local measure found, -1 when there was none since the last rebuild; ``ld*``: since then, a bound of how far
+    # each displacement component moved (the sum of dt max |v|): the span stays below lspan + 2 |ld|, and while that
+    # is below the skin the measure is not taken again.
+    far = local_far(rmax, skin) if sphere_pairs and cbr.shape[0] == 0 else 0.0
+    lspan = -1.0
+    ld0 = ld1 = ld2 = lround = 0.0
     for k in range(nsteps):
         if not (resume and k == 0):
             if drifted:
@@ -368,9 +400,32 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
         if force:
             check = 2
         elif sphere_pairs:
-            check = needs_rebuild_keys(near_keys, skin, margin) if drifted else -1
+            check = needs_rebuild_keys(near_keys, skin, margin, far) if drifted else -1
             if check < 0:
-                check = needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin)
+                check = needs_rebuild_near(cdisp, cbox, cclear, wdisp, skin, near_disp, margin, far)
+            if lspan >= 0.0:
+                # each sphere moved by dt v this step (v: the drift's velocities, still in cvel); the boxes of the
+                # last local measure grew by at most that, component by component, and the round-off of the drift
+                v0m, v1m, v2m = max_speeds(cvel_f)
+                ld0 += dt * v0m + lround
+                ld1 += dt * v1m + lround
+                ld2 += dt * v2m + lround
+            if check >= PAIR_LOCAL:
+                # the global pair bound fired (below the far gap, no wall within reach): region by region
+                check -= PAIR_LOCAL
+                grown = lspan + 2.0 * (1.0 + 1e-9) * math.sqrt(ld0 * ld0 + ld1 * ld1 + ld2 * ld2)
+                if not (lspan >= 0.0 and grown <= skin * (1.0 - 1e-9)):
+                    w2 = local_pair_spans(sx, sx_build, cell_xyz, grid, skin, cell_start, counts, _LOCAL_LIM2)
+                    info[10] += 1
+                    if w2 >= 0.0 and w2 <= _LOCAL_LIM2:
+                        lspan = math.sqrt(w2) * (skin / float(1 << LOCAL_BITS))
+                        ld0 = ld1 = ld2 = 0.0
+                        # the drift's round-off, a step: half an ulp of x + dt v, |x| below the grid's reach and far
+                        lround = 4.5e-16 * (_grid_reach(grid) + far)
+                    else:
+                        check = 2
+                if check != 2:
+                    info[11] += 1
         else:
             check = 2 if needs_rebuild(cdisp, cbox, cclear, wdisp, skin) else 0
         if check == 2:
@@ -394,6 +449,7 @@ def run_steps(nsteps, dt, g0, g1, g2, skin, model, clip, epsd_damping, check_int
             force = False
             info[6] = 0
             near = -1
+            lspan = -1.0
             for c in range(cdisp.shape[0]):
                 cdisp[c] = 0.0
         if sphere_pairs:
