@@ -488,6 +488,22 @@ def test_the_decisions_leave_the_pair_bound_to_the_local_rule_below_the_far_gap_
     assert needs_rebuild_near(*args, far) == needs_rebuild_near(*args)
 
 
+def test_wall_reach_is_the_largest_distance_from_each_pivot():
+    from gingercal.dem.kernels.neighbours import wall_reach
+
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(997, 3))
+    pivots = rng.normal(size=(3, 3))
+    reach = np.zeros(3)
+    wall_reach(x, pivots, reach)
+    d = x[None] - pivots[:, None]
+    want = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]).max(1)
+    assert np.array_equal(reach, want)  # the same bits
+    x[5] = math.nan  # a sphere at NaN is passed over (the run's NaN check stops the run)
+    wall_reach(x, pivots, reach)
+    assert np.array_equal(reach, np.sqrt(np.delete(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2, 5, 1)).max(1))
+
+
 def test_max_speeds_is_the_largest_of_each_component():
     from gingercal.dem.kernels.integrate import max_speeds
 

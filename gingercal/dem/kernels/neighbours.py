@@ -14,6 +14,7 @@ import math
 
 from numba import njit, prange
 
+from gingercal.dem.kernels.fmath import from_key, order_key
 from gingercal.dem.kernels.wall_geometry import SPHERE, closest, to_reference
 from gingercal.numba_config import NJIT, NJIT_PARALLEL
 
@@ -689,15 +690,26 @@ def clump_clearance(sclear, clump_start, cclear):
 
 @njit(**NJIT)
 def wall_reach(x, body_pivot, reach):
-    """Largest distance from each wall body's pivot to any sphere centre (bounds rotational wall motion)."""
+    """Largest distance from each wall body's pivot to any sphere centre (bounds rotational wall motion); a sphere at
+    NaN is passed over.
+
+    The square root of the largest squared distance (the same number: the root is monotone and correctly rounded),
+    reduced as order keys (fmath.order_key; the loop vectoriser widens integer maxima, not floating-point ones): one
+    root a body instead of one a sphere (44 µs a rebuild of S2 at N = 8000 before)."""
+    zero = order_key(0.0)
     for b in range(body_pivot.shape[0]):
-        best = 0.0
+        p0 = body_pivot[b, 0]
+        p1 = body_pivot[b, 1]
+        p2 = body_pivot[b, 2]
+        best = zero
         for s in range(x.shape[0]):
-            d0 = x[s, 0] - body_pivot[b, 0]
-            d1 = x[s, 1] - body_pivot[b, 1]
-            d2 = x[s, 2] - body_pivot[b, 2]
-            best = max(best, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2))
-        reach[b] = best
+            d0 = x[s, 0] - p0
+            d1 = x[s, 1] - p1
+            d2 = x[s, 2] - p2
+            q = d0 * d0 + d1 * d1 + d2 * d2
+            k = order_key(q) if q == q else zero
+            best = k if k > best else best
+        reach[b] = math.sqrt(from_key(best))
 
 
 
