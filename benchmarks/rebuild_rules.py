@@ -1,8 +1,10 @@
 """How many neighbour-list rebuilds an S2 run needs under the engine's trigger and under local triggers, replayed.
 
-The engine rebuilds the pair list when two spheres may have approached by more than the skin since the last build,
-bounded over all spheres at once (twice the largest displacement, or the diagonal of the box of every displacement
-vector: ``integrate.needs_rebuild``). A local trigger bounds the approach region by region instead. The list is a
+The global pair bound says two spheres may have approached by more than the skin since the last build, bounded over
+all spheres at once (twice the largest displacement, or the diagonal of the box of every displacement vector:
+``integrate.needs_rebuild``). A local trigger bounds the approach region by region instead; since session 30 the
+engine itself asks its local rule (``integrate.local_pair_spans``, rule ``cells:2:1`` here) when the global bound
+fires, so the engine's rebuilds printed below are that rule's (plus the walls'). The list is a
 superset of the contacts whichever rule decides when it is rebuilt, so the trajectory does not depend on the rule:
 this script runs S2 once (as benchmarks/peers.py sets it up, one step a call), and after every step evaluates each
 rule on the spheres' positions, each rule keeping its own build positions and counting its own rebuilds. Printed per
