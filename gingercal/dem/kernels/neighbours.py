@@ -695,7 +695,7 @@ def wall_reach(x, body_pivot, reach):
 
     The square root of the largest squared distance (the same number: the root is monotone and correctly rounded),
     reduced as order keys (fmath.order_key; the loop vectoriser widens integer maxima, not floating-point ones): one
-    root a body instead of one a sphere (44 µs a rebuild of S2 at N = 8000 before)."""
+    root a body instead of one a sphere (S2 at N = 8000, two bodies: 19 µs a rebuild against 37 µs)."""
     zero = order_key(0.0)
     for b in range(body_pivot.shape[0]):
         p0 = body_pivot[b, 0]
